@@ -1,0 +1,40 @@
+# uavfuse — run `make help` for the targets.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+# The torch build to install first. The default takes the CPU wheel where one is provided locally
+# and PyPI's default (CUDA) build elsewhere; on a GPU cluster pick a CUDA index explicitly, e.g.
+#   make setup TORCH_INDEX=https://download.pytorch.org/whl/cu124
+TORCH_SPEC ?= torch==2.13.0
+TORCH_INDEX ?=
+PYTEST_ARGS ?=
+
+.DEFAULT_GOAL := help
+
+.PHONY: help
+help: ## Show this help
+	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z_-]+:.*## / {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
+
+$(VENV)/.installed: pyproject.toml
+	python3 -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip
+	$(PIP) install --quiet "$(TORCH_SPEC)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	$(PIP) install --quiet -e '.[dev]'
+	touch $@
+
+.PHONY: setup
+setup: $(VENV)/.installed ## Create .venv and install uavfuse (editable) with dev extras
+
+.PHONY: test
+test: $(VENV)/.installed ## Run the test suite (unit, property and smoke tests)
+	$(PY) -m pytest -q -m "not benchmark" $(PYTEST_ARGS)
+
+.PHONY: lint
+lint: $(VENV)/.installed ## Lint and format-check with ruff
+	$(VENV)/bin/ruff check uavfuse tests benchmarks
+	$(VENV)/bin/ruff format --check uavfuse tests benchmarks
+
+.PHONY: bench
+bench: $(VENV)/.installed ## Run the speed benchmarks (numbers, not pass/fail)
+	$(PY) benchmarks/bench_metrics.py
