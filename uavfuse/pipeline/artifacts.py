@@ -44,7 +44,7 @@ def _canonical(value: Any) -> Any:
 
 
 def artifact_key(stage: str, config: Mapping[str, Any], upstream: Mapping[str, str] | None = None) -> str:
-    """Hex key (16 chars of sha256) of a stage's config, its upstream artifact keys and the package version."""
+    """Hex key (16 chars of sha256) of a stage's config, its upstream keys and the package version."""
     payload = {
         "stage": stage,
         "config": _canonical(config),
