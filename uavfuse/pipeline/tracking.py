@@ -1,0 +1,160 @@
+"""MLflow bookkeeping of a study: the experiment, its parent run, and one child run per evaluation.
+
+Always an explicit tracking URI (default ``sqlite:///<cwd>/mlflow.db``); the client API is used
+throughout (no process-global active run), so parallel jobs can log into one database. A run's
+*identity* hashes its experiment, identifying tags (seed, fusion, λ, θ mode, encoding) and inputs:
+:func:`finished_run` finds an earlier FINISHED run with the same identity so a repeated job is
+skipped rather than counted twice. Schema of evaluation runs (the report's contract): tags
+``kind=eval``, ``seed``, ``fusion``, ``lambda``, ``theta_cls``, ``encoding``, ``experiment``,
+``git_sha``, ``identity``; metrics ``<split>/<name>``; CSV artifacts ``curves/…`` and ``tables/…``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import mlflow
+from mlflow.entities import Metric, Param, RunStatus
+from mlflow.tracking import MlflowClient
+from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
+
+from uavfuse.pipeline.evaluate import Evaluation
+
+IDENTITY_TAGS = ("seed", "fusion", "lambda", "theta_cls", "encoding")
+_BATCH = 100
+
+
+def default_tracking_uri(root: str | Path | None = None) -> str:
+    """``sqlite:///<root or cwd>/mlflow.db`` as an absolute path."""
+    return f"sqlite:///{(Path(root) if root else Path.cwd()).resolve() / 'mlflow.db'}"
+
+
+def git_sha(cwd: str | Path | None = None) -> str:
+    """The checkout's commit (``unknown`` outside a git checkout)."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=cwd, capture_output=True, text=True)
+    except OSError:
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 else "unknown"
+
+
+def ensure_experiment(tracking_uri: str, name: str, artifact_location: str | Path | None = None) -> str:
+    """Create (or find) the experiment and its database; returns the experiment id. Call once before
+    parallel jobs start so they never race to create the schema."""
+    client = MlflowClient(tracking_uri)
+    found = client.get_experiment_by_name(name)
+    if found is not None:
+        return found.experiment_id
+    location = Path(artifact_location).resolve().as_uri() if artifact_location else None
+    try:
+        return client.create_experiment(name, artifact_location=location)
+    except mlflow.exceptions.MlflowException:  # created meanwhile by another process
+        return client.get_experiment_by_name(name).experiment_id
+
+
+def run_identity(experiment: str, tags: Mapping[str, Any], inputs: Mapping[str, str]) -> str:
+    """Hash of the experiment, the identifying tags and the artifact keys the run was computed from
+    (records, gate), so a retrained upstream gives a new identity while a repeated job does not."""
+    payload = {
+        "experiment": experiment,
+        "tags": {k: str(tags[k]) for k in IDENTITY_TAGS if k in tags},
+        "inputs": dict(inputs),
+    }
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def start_run(
+    tracking_uri: str,
+    experiment_id: str,
+    name: str,
+    tags: Mapping[str, Any],
+    parent_run_id: str | None = None,
+) -> str:
+    """Create a run (a child of ``parent_run_id`` when given) and return its id."""
+    all_tags = {MLFLOW_RUN_NAME: name, **{k: str(v) for k, v in tags.items()}}
+    if parent_run_id:
+        all_tags[MLFLOW_PARENT_RUN_ID] = parent_run_id
+    return MlflowClient(tracking_uri).create_run(experiment_id, tags=all_tags, run_name=name).info.run_id
+
+
+def finished_run(tracking_uri: str, experiment_id: str, identity: str) -> str | None:
+    """The newest FINISHED run with this identity tag, or None."""
+    runs = MlflowClient(tracking_uri).search_runs(
+        [experiment_id],
+        filter_string=f"tags.identity = '{identity}' and attributes.status = 'FINISHED'",
+        order_by=["attributes.start_time DESC"],
+        max_results=1,
+    )
+    return runs[0].info.run_id if runs else None
+
+
+def _flatten(prefix: str, value: Any) -> dict[str, str]:
+    if isinstance(value, Mapping):
+        out: dict[str, str] = {}
+        for key, sub in value.items():
+            out.update(_flatten(f"{prefix}.{key}" if prefix else str(key), sub))
+        return out
+    return {prefix: json.dumps(value) if isinstance(value, list | tuple) else str(value)}
+
+
+def log_params(tracking_uri: str, run_id: str, params: Mapping[str, Any]) -> None:
+    """Log a nested config as flat ``a.b.c`` params (values cut to MLflow's 6000-character limit)."""
+    flat = [Param(k[:250], v[:6000]) for k, v in _flatten("", params).items()]
+    client = MlflowClient(tracking_uri)
+    for i in range(0, len(flat), _BATCH):
+        client.log_batch(run_id, params=flat[i : i + _BATCH])
+
+
+def log_metrics(tracking_uri: str, run_id: str, metrics: Mapping[str, float], step: int = 0) -> None:
+    client = MlflowClient(tracking_uri)
+    entries = [Metric(k, float(v), 0, step) for k, v in metrics.items()]
+    for i in range(0, len(entries), 1000):
+        client.log_batch(run_id, metrics=entries[i : i + 1000])
+
+
+def log_tables(tracking_uri: str, run_id: str, tables: Mapping[str, Any]) -> None:
+    """Write each DataFrame as ``<name>.csv`` (names may contain folders) and upload them as artifacts."""
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        for name, table in tables.items():
+            path = root / f"{name}.csv"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            table.to_csv(path)
+        MlflowClient(tracking_uri).log_artifacts(run_id, tmp)
+
+
+def end_run(tracking_uri: str, run_id: str, failed: bool = False) -> None:
+    status = RunStatus.to_string(RunStatus.FAILED if failed else RunStatus.FINISHED)
+    MlflowClient(tracking_uri).set_terminated(run_id, status=status)
+
+
+def log_evaluation(
+    tracking_uri: str,
+    experiment_id: str,
+    evaluation: Evaluation,
+    *,
+    tags: Mapping[str, Any],
+    params: Mapping[str, Any],
+    parent_run_id: str | None = None,
+) -> str:
+    """One FINISHED evaluation child run holding the evaluation's metrics, params and tables."""
+    name = f"eval-{tags.get('fusion')}-s{tags.get('seed')}-lam{tags.get('lambda')}"
+    all_tags = {"kind": "eval", **tags}
+    if not evaluation.has_attributes:
+        all_tags["attributes"] = "missing"
+    run_id = start_run(tracking_uri, experiment_id, name, all_tags, parent_run_id)
+    try:
+        log_params(tracking_uri, run_id, params)
+        log_metrics(tracking_uri, run_id, evaluation.metrics)
+        log_tables(tracking_uri, run_id, evaluation.tables)
+    except BaseException:
+        end_run(tracking_uri, run_id, failed=True)
+        raise
+    end_run(tracking_uri, run_id)
+    return run_id
