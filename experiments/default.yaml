@@ -1,0 +1,16 @@
+# @package _global_
+# The CPU demo and the main job (`make run`): the synthetic default dataset, the tiny-target recipe of
+# DESIGN.md §8 (YOLOv5n widths, P3/P4 heads, k-means anchors, 128-px crops, bf16, short schedules),
+# three seeds, every method. Deltas only; the base is conf/config.yaml (the study's settings).
+defaults:
+  - override /model: tiny
+  - override /train: demo
+  - override /trainer: cpu
+
+study: default
+seeds: [0, 1, 2]
+img_size:                 # the synthetic cameras' native sizes, padded to multiples of 32
+  infrared: [256, 320]
+  visible: [224, 384]
+data:
+  train_crop: 128

@@ -1,0 +1,20 @@
+# @package _global_
+# The full study on the real Anti-UAV RGB-T release: `uavfuse -m experiment=paper data.root=/path/to/Anti-UAV-RGBT`
+# (or `make sweep EXP=paper`). YOLOv5s per modality, the study's schedules (conf/train/paper.yaml), RGB
+# 640x640 and IR native 640x512, seeds 0-2, every method, λ swept for DBF, θ_cls calibrated on val.
+defaults:
+  - override /model: yolov5s
+  - override /train: paper
+  - override /trainer: gpu
+
+study: paper
+seeds: [0, 1, 2]
+dataset:
+  generate: false         # real data only: a missing data.root is an error
+data:
+  root: ???               # required: data.root=<Anti-UAV RGB-T root>
+  num_workers: 16
+eval:
+  lambdas: [0.25, 0.5, 1.0, 2.0, 4.0]
+bench:
+  batch_size: 32

@@ -1,0 +1,23 @@
+# @package _global_
+# Seconds-long end-to-end run for CI and tests: the tiny synthetic split, the smallest network, every
+# code path (all stages, records, gate, every method, report). Deltas on conf/config.yaml.
+defaults:
+  - override /model: tiny
+  - override /train: smoke
+  - override /trainer: cpu
+  - override /synth@dataset.synth: tiny
+
+study: smoke
+seeds: [0, 1]
+img_size:
+  infrared: [64, 96]
+  visible: [64, 96]
+model:
+  width_multiple: 0.125
+  anchors: default        # the tiny split has too few distinct box sizes for a 6-anchor k-means
+data:
+  num_workers: 0
+bench:
+  batch_size: 2
+  warmup: 1
+  repeats: 2

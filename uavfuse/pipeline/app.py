@@ -1,0 +1,106 @@
+"""Hydra tasks of the study commands (config ``conf/config.yaml``): ``run``, ``train``, ``infer``, ``report``.
+
+``run`` is the main job: the dataset (generated when ``dataset.generate`` and missing), every seed's
+stages and records, every evaluation as an MLflow child run of one parent, the efficiency benchmark,
+and the report, whose detection table it prints together with where the rest is.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+from uavfuse.data import AntiUAVDataset
+from uavfuse.data.synth import generate_dataset
+from uavfuse.data.synth.config import register_configs
+from uavfuse.errors import ConfigError, DatasetError
+from uavfuse.pipeline.artifacts import ArtifactStore
+from uavfuse.pipeline.study import eval_config, eval_jobs, open_tracking, run_study, train_seed
+
+log = logging.getLogger(__name__)
+register_configs()
+
+
+def ensure_dataset(cfg: DictConfig) -> Path:
+    """The dataset root, generating the synthetic set first when ``dataset.generate`` (a no-op when the
+    same synthetic config is already there). Real data must exist: a clear error names the root."""
+    root = Path(cfg.data.root).expanduser()
+    if cfg.dataset.generate:
+        generate_dataset(cfg.dataset.synth, root, num_workers=int(cfg.data.num_workers) or 1)
+    for split in ("train", "val", "test"):
+        try:
+            AntiUAVDataset(root, split)
+        except DatasetError as err:
+            raise DatasetError(f"data.root={root}: no usable {split} split ({err})") from err
+    return root
+
+
+def expected_runs(cfg: DictConfig) -> list[dict[str, object]]:
+    """The identity tags of every evaluation the experiment declares (for the report's missing-run check)."""
+    ev = eval_config(cfg)
+    return [{**job.tags, "theta_cls": str(ev.theta_cls)} for job in eval_jobs(cfg.seeds, ev)]
+
+
+def build_study_report(cfg: DictConfig):
+    """``reports/<study>/`` from the study's MLflow runs; returns the report result."""
+    from uavfuse.report import build_report
+
+    return build_report(
+        cfg.logger.tracking_uri,
+        cfg.study,
+        out_dir=Path(cfg.paths.reports) / cfg.study,
+        expected=expected_runs(cfg),
+    )
+
+
+def _print_summary(report) -> None:
+    detection = report.out_dir / "tables" / "tab1_detection.md"
+    if detection.is_file():
+        print(detection.read_text())
+    print(f"\nfull report: {report.report}")
+    print("browse every run: make ui   (MLflow UI on http://127.0.0.1:5000)")
+    if len(report.missing):
+        print(f"warning: {len(report.missing)} expected runs are missing or failed (see {report.report})")
+
+
+def run(cfg: DictConfig) -> None:
+    """The main job (``uavfuse run`` / ``make run``)."""
+    ensure_dataset(cfg)
+    tracking = run_study(cfg)
+    if cfg.bench.enabled:
+        from uavfuse.pipeline.bench_job import bench_study
+
+        bench_study(cfg, tracking)
+    if cfg.report.enabled:
+        _print_summary(build_study_report(cfg))
+
+
+def train(cfg: DictConfig) -> None:
+    """Train (or reuse) both streams' stages and the gate for every seed; no evaluation."""
+    ensure_dataset(cfg)
+    store = ArtifactStore(cfg.paths.artifacts)
+    open_tracking(cfg, parent=False)
+    for seed in cfg.seeds:
+        art = train_seed(cfg, int(seed), store)
+        print(f"seed {seed}: gate {art.gate.path}")
+
+
+def infer(cfg: DictConfig) -> None:
+    """Per-frame records of both streams on train/val/test for every seed (trains what is missing)."""
+    ensure_dataset(cfg)
+    store = ArtifactStore(cfg.paths.artifacts)
+    open_tracking(cfg, parent=False)
+    for seed in cfg.seeds:
+        art = train_seed(cfg, int(seed), store, need_gate=False)
+        for split, streams in art.records.items():
+            for modality, artifact in streams.items():
+                print(f"seed {seed} {split:5s} {modality:9s} {artifact.path / 'records.parquet'}")
+
+
+def report(cfg: DictConfig) -> None:
+    """Rebuild ``reports/<study>/`` from MLflow alone, stating which expected runs are missing or failed."""
+    if not cfg.logger.tracking_uri:
+        raise ConfigError("logger.tracking_uri is empty: the report needs the study's MLflow database")
+    _print_summary(build_study_report(cfg))

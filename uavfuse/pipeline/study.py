@@ -1,0 +1,212 @@
+"""The study driver: dataset → per seed both streams' stages → records → gate → evaluation runs → report.
+
+Everything expensive is an artifact (``uavfuse.pipeline.artifacts``), so a second invocation, or an
+evaluation job of a sweep, reuses what exists and trains nothing. Evaluation runs are MLflow children
+of one parent run per invocation; a job whose identity (experiment, tags, input artifact keys) already
+has a FINISHED run is skipped, so the aggregation never counts a configuration twice.
+
+Config (the top-level Hydra config, ``conf/config.yaml``): ``study`` (its name), ``seeds``, ``modalities``,
+``img_size`` (per modality, [H, W] or null for the study's default), ``dataset`` (generate the
+synthetic set when the root is missing), ``eval`` (:class:`EvalConfig`), ``bench``, ``paths``, and the
+training groups ``data``, ``model``, ``train``, ``trainer``, ``logger`` of ``uavfuse.pipeline.train``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from uavfuse.errors import ConfigError
+from uavfuse.pipeline.artifacts import Artifact, ArtifactStore
+from uavfuse.pipeline.evaluate import evaluate_method
+from uavfuse.pipeline.infer import infer_stream
+from uavfuse.pipeline.methods import ENCODINGS, METHODS
+from uavfuse.pipeline.paired import PairedFrames, pair_records
+from uavfuse.pipeline.records import read_records
+from uavfuse.pipeline.tracking import (
+    default_tracking_uri,
+    end_run,
+    ensure_experiment,
+    finished_run,
+    git_sha,
+    log_evaluation,
+    run_identity,
+    start_run,
+)
+from uavfuse.pipeline.train import load_gate, train_gate, train_stream
+
+log = logging.getLogger(__name__)
+RECORD_SPLITS = ("train", "val", "test")
+LAMBDA_METHODS = ("dbf", "dbf_doc")
+
+
+@dataclass
+class EvalConfig:
+    """Which evaluations a study runs (``conf/eval``). ``lambdas`` apply to dbf/dbf_doc only (the other
+    methods do not depend on λ and run once, tagged λ = ``default_lambda``); ``theta_cls`` is ``auto``
+    (calibrated on val) or a number in (0, 1]; ``acc_variant`` one of antiuav, edtc, sa."""
+
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    lambdas: list[float] = field(default_factory=lambda: [1.0])
+    default_lambda: float = 1.0
+    encodings: list[str] = field(default_factory=lambda: ["vacuous"])
+    theta_cls: Any = "auto"
+    acc_variant: str = "antiuav"
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    seed: int
+    method: str
+    lam: float
+    encoding: str
+
+    @property
+    def tags(self) -> dict[str, str]:
+        return {
+            "seed": str(self.seed),
+            "fusion": self.method,
+            "lambda": str(float(self.lam)),
+            "encoding": self.encoding,
+        }
+
+
+def eval_config(cfg: DictConfig | Mapping[str, Any]) -> EvalConfig:
+    node = OmegaConf.merge(OmegaConf.structured(EvalConfig), cfg.get("eval") or {})
+    ev = EvalConfig(**OmegaConf.to_container(node, resolve=True))
+    unknown = sorted(set(ev.methods) - set(METHODS)) + sorted(set(ev.encodings) - set(ENCODINGS))
+    if unknown:
+        raise ConfigError(
+            f"eval: unknown methods/encodings {unknown}; methods {METHODS}, encodings {ENCODINGS}"
+        )
+    return ev
+
+
+def eval_jobs(seeds: Sequence[int], ev: EvalConfig) -> list[EvalJob]:
+    """Every (seed, method, λ, encoding) an experiment evaluates; λ varies only for the DBF methods."""
+    jobs = []
+    for seed, method, encoding in itertools.product(seeds, ev.methods, ev.encodings):
+        lams = ev.lambdas if method in LAMBDA_METHODS else [ev.default_lambda]
+        jobs += [EvalJob(int(seed), method, float(lam), encoding) for lam in lams]
+    return jobs
+
+
+def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
+    """``cfg`` with ``data.img_size`` set to this modality's input size."""
+    sized = OmegaConf.to_container(cfg, resolve=True)
+    sized["data"]["img_size"] = (cfg.get("img_size") or {}).get(modality)
+    return OmegaConf.create(sized)
+
+
+@dataclass(frozen=True)
+class SeedArtifacts:
+    """What evaluation of one seed consumes: records[split][modality] and the gate."""
+
+    records: Mapping[str, Mapping[str, Artifact]]
+    gate: Artifact | None
+
+    def input_keys(self, splits: Sequence[str]) -> dict[str, str]:
+        keys = {f"{s}/{m}": a.key for s in splits for m, a in self.records[s].items()}
+        if self.gate is not None:
+            keys["gate"] = self.gate.key
+        return keys
+
+
+def train_seed(cfg: DictConfig, seed: int, store: ArtifactStore, *, need_gate: bool = True) -> SeedArtifacts:
+    """Both streams' stages and records on every split, then the gate, for ``seed`` (reused if present)."""
+    records: dict[str, dict[str, Artifact]] = {s: {} for s in RECORD_SPLITS}
+    for modality in cfg.modalities:
+        scfg = stream_cfg(cfg, modality)
+        stages = train_stream(scfg, modality, seed, store)
+        for split in RECORD_SPLITS:
+            records[split][modality] = infer_stream(scfg, modality, split, stages["evidential"], store)
+    gate = train_gate(cfg, seed, records["train"], store) if need_gate else None
+    return SeedArtifacts(records, gate)
+
+
+def paired_splits(
+    seed_artifacts: SeedArtifacts, splits: Sequence[str] = ("val", "test")
+) -> dict[str, PairedFrames]:
+    return {
+        s: pair_records({m: read_records(a.path) for m, a in seed_artifacts.records[s].items()})
+        for s in splits
+    }
+
+
+@dataclass(frozen=True)
+class Tracking:
+    uri: str
+    experiment: str
+    experiment_id: str
+    parent_run_id: str | None
+
+
+def open_tracking(cfg: DictConfig, *, parent: bool = True) -> Tracking:
+    """Create the database and experiment (once, before any job) and, if asked, the study's parent run."""
+    uri = cfg.logger.tracking_uri or default_tracking_uri()
+    artifacts = Path(cfg.paths.mlflow_artifacts).resolve() if cfg.paths.get("mlflow_artifacts") else None
+    experiment_id = ensure_experiment(uri, cfg.study, artifacts)
+    parent_id = None
+    if parent:
+        tags = {"kind": "study", "experiment": cfg.study, "git_sha": git_sha()}
+        parent_id = start_run(uri, experiment_id, f"study-{cfg.study}", tags)
+    return Tracking(uri, cfg.study, experiment_id, parent_id)
+
+
+def run_evaluation(
+    cfg: DictConfig, job: EvalJob, seed_artifacts: SeedArtifacts, tracking: Tracking, splits=None
+) -> str | None:
+    """Evaluate one job and log it as a child run; skipped (returns None) when an identical run exists."""
+    ev = eval_config(cfg)
+    theta = ev.theta_cls
+    tags = {**job.tags, "theta_cls": str(theta), "experiment": tracking.experiment, "git_sha": git_sha()}
+    inputs = seed_artifacts.input_keys(("val", "test"))
+    tags["identity"] = run_identity(tracking.experiment, tags, inputs)
+    if finished_run(tracking.uri, tracking.experiment_id, tags["identity"]):
+        log.info("evaluation %s exists, skipped", job)
+        return None
+    splits = splits if splits is not None else paired_splits(seed_artifacts)
+    gate = load_gate(seed_artifacts.gate) if job.method == "gated" else None
+    evaluation = evaluate_method(
+        splits,
+        job.method,
+        lam=job.lam,
+        encoding=job.encoding,
+        theta=theta,
+        gate=gate,
+        acc_variant=ev.acc_variant,
+    )
+    params = {"eval": OmegaConf.to_container(cfg.eval, resolve=True), "inputs": inputs}
+    return log_evaluation(
+        tracking.uri,
+        tracking.experiment_id,
+        evaluation,
+        tags=tags,
+        params=params,
+        parent_run_id=tracking.parent_run_id,
+    )
+
+
+def run_study(cfg: DictConfig) -> Tracking:
+    """Train what is missing, evaluate every job of the experiment, and close the parent run."""
+    store = ArtifactStore(cfg.paths.artifacts)
+    tracking = open_tracking(cfg)
+    failed = True
+    try:
+        ev = eval_config(cfg)
+        jobs = eval_jobs(cfg.seeds, ev)
+        for seed in cfg.seeds:
+            seed_artifacts = train_seed(cfg, int(seed), store, need_gate="gated" in ev.methods)
+            splits = paired_splits(seed_artifacts)
+            for job in (j for j in jobs if j.seed == seed):
+                run_evaluation(cfg, job, seed_artifacts, tracking, splits)
+        failed = False
+    finally:
+        end_run(tracking.uri, tracking.parent_run_id, failed=failed)
+    return tracking
