@@ -1,0 +1,369 @@
+"""build_report end to end on a tiny fake study logged to a temporary sqlite MLflow store.
+
+The study ("study"): seeds 0 and 1 of ir, rgb, dbf, dms (λ=1, θ auto, vacuous) with metrics
+value = BASE[method] + 0.1·seed (−0.1 on test), a duplicate older dbf seed-0 run (all metrics 0.1,
+must not count), a FAILED naive run, dbf at λ=0.5 (val metrics + 0.01), a bench run and every artifact.
+A second experiment ("bare") has one seed, no artifacts (attributes=missing), no bench and no parent.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import mlflow
+import numpy as np
+import pandas as pd
+import pytest
+from mlflow.entities import Metric
+
+from uavfuse.errors import ConfigError, DatasetError
+from uavfuse.report import build_report, collect_runs, select_runs
+from uavfuse.report.collect import fetch_csvs
+
+BASE = {"ir": 0.8, "rgb": 0.7, "dbf": 0.85, "dms": 0.88, "naive": 0.5}
+NAMES = (
+    "ap50", "map", "miou", "acc", "ause", "ece", "auroc_cls", "auroc_fail_u", "auroc_fail_sigma2",
+    "precision", "recall", "specificity", "balanced_accuracy", "gate_median_signal", "gate_max_signal",
+    "gate_active", "theta_cls", "share_both", "share_one", "share_neither", "max_conflict",
+)  # fmt: skip
+
+
+def value(method: str, seed: int, split: str, name: str) -> float:
+    base = BASE[method] + 0.1 * seed - (0.1 if split == "test" else 0.0)
+    special = {
+        "gate_active": {"ir": 0.0, "rgb": 1.0, "dbf": float(seed), "dms": 0.0, "naive": 0.0}[method],
+        "theta_cls": 0.5 + 0.05 * seed,
+        "share_both": 0.70 + 0.02 * seed,
+        "share_one": 0.2,
+        "share_neither": 0.1 - 0.02 * seed,
+        "max_conflict": 1e-7 * (1 + seed),
+        "auroc_fail_sigma2": base - 0.1 if method == "ir" else base + 0.05,
+    }
+    return special.get(name, base)
+
+
+def metrics_of(method: str, seed: int, splits=("val", "test"), shift: float = 0.0) -> dict[str, float]:
+    out = {f"{s}/{n}": value(method, seed, s, n) + shift for s in splits for n in NAMES}
+    if method == "rgb" and seed == 1:
+        out.pop("val/auroc_fail_u")
+    return out
+
+
+def artifacts_of(method: str, seed: int) -> dict[str, pd.DataFrame]:
+    f = np.linspace(0, 1, 11)
+    bins = np.arange(10) / 10
+    theta = np.round(np.arange(0.05, 0.951, 0.05), 2)
+    out = {
+        "curves/sparsification_test.csv": pd.DataFrame(
+            {"fraction": f, "curve": 0.3 * (1 - f) + 0.02 * seed, "oracle": 0.3 * (1 - f) ** 2}
+        ),
+        "curves/reliability_test.csv": pd.DataFrame(
+            {
+                "bin_lo": bins,
+                "bin_hi": bins + 0.1,
+                "confidence": bins + 0.05,
+                "accuracy": bins + 0.05 - 0.02 * seed,
+                "count": [0] + [5] * 9,
+            }
+        ),
+        "curves/theta_sweep_val.csv": pd.DataFrame(
+            {"theta": theta, "acc": 0.7 - 0.1 * (theta < 0.3) + 0.01 * seed}
+        ),
+    }
+    if method in ("ir", "rgb", "dbf"):
+        subsets = ["TC", "FM", "TC:easy", "TC:hard"]
+        out["tables/attributes_test.csv"] = pd.DataFrame(
+            {"sequences": 3, "frames": 30, "acc": BASE[method] + 0.1 * seed - 0.2, "ece": 0.1 + 0.01 * seed,
+             "rho_u_iou": -BASE[method], "mean_u": 0.1},
+            index=subsets,
+        )  # fmt: skip
+    if method in ("ir", "rgb"):
+        ovl = 0.8 + 0.02 * seed if method == "ir" else 0.5 + 0.04 * seed
+        out["tables/sigma2_size_val.csv"] = pd.DataFrame(
+            {"size_lo": [4.0, 8.0, 12.0], "size_hi": [8.0, 12.0, 30.0], "frames": 10, "failures": 2,
+             "ovl": ovl, "auroc": 0.6 if method == "ir" else 0.75},
+            index=pd.Index(["small", "medium", "large"], name="bin"),
+        )  # fmt: skip
+        rng = np.random.default_rng(seed)
+        out["curves/sigma2_val.csv"] = pd.DataFrame(
+            {"sigma2": np.concatenate([rng.lognormal(-4, 0.5, 40), rng.lognormal(-3, 0.5, 15)]),
+             "outcome": ["success"] * 40 + ["failure"] * 15}
+        )  # fmt: skip
+    return out
+
+
+class Logger:
+    def __init__(self, uri: str, folder: Path):
+        self.client = mlflow.MlflowClient(uri)
+        self.folder = folder
+        self.clock = int(time.time() * 1000)
+
+    def run(self, eid, tags, metrics=None, artifacts=None, status="FINISHED") -> str:
+        self.clock += 1000
+        run = self.client.create_run(eid, start_time=self.clock, tags=tags)
+        rid = run.info.run_id
+        if metrics:
+            batch = [Metric(k, float(v), self.clock, 0) for k, v in metrics.items()]
+            self.client.log_batch(rid, metrics=batch)
+        for path, frame in (artifacts or {}).items():
+            local = self.folder / rid / path
+            local.parent.mkdir(parents=True, exist_ok=True)
+            frame.to_csv(local, index=not isinstance(frame.index, pd.RangeIndex))
+            self.client.log_artifact(rid, str(local), artifact_path=str(Path(path).parent))
+        self.client.set_terminated(rid, status)
+        return rid
+
+
+def eval_tags(parent, method, seed, lam="1.0", **extra):
+    tags = {
+        "kind": "eval",
+        "seed": str(seed),
+        "fusion": method,
+        "lambda": lam,
+        "theta_cls": "auto",
+        "encoding": "vacuous",
+        "experiment": "study",
+        "git_sha": "abc123",
+        "mlflow.parentRunId": parent,
+    }
+    return {**tags, **extra}
+
+
+EXPECTED = [{"seed": s, "fusion": m, "lambda": 1.0} for s in (0, 1, 2) for m in ("ir", "rgb", "dbf")]
+EXPECTED.append({"seed": 0, "fusion": "naive"})
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("report")
+    uri = f"sqlite:///{tmp / 'mlflow.db'}"
+    log = Logger(uri, tmp / "staging")
+    eid = log.client.create_experiment("study", artifact_location=str(tmp / "artifacts"))
+    parent = log.run(eid, {"kind": "study"})
+    ids = {}
+    old = log.run(eid, eval_tags(parent, "dbf", 0, git_sha="old999"), {k: 0.1 for k in metrics_of("dbf", 0)})
+    for method in ("ir", "rgb", "dbf", "dms"):
+        for seed in (0, 1):
+            ids[method, seed] = log.run(
+                eid, eval_tags(parent, method, seed), metrics_of(method, seed), artifacts_of(method, seed)
+            )
+    failed = log.run(eid, eval_tags(parent, "naive", 0), status="FAILED")
+    for seed in (0, 1):
+        log.run(eid, eval_tags(parent, "dbf", seed, lam="0.5"), metrics_of("dbf", seed, ("val",), 0.01))
+    bench = {"ir/params": 7.95e6, "ir/gflops": 28.4, "ir/fps_latency": 82.5, "ir/fps_throughput": 150.0,
+             "dbf/params": 15.89e6, "dbf/gflops": 56.8, "dbf/fps_latency": 39.7, "dbf/fps_throughput": 75.0,
+             "dual_single_ratio": 2.0, "fusion_time_share": 0.012}  # fmt: skip
+    log.run(
+        eid, {"kind": "bench", "device": "cpu", "input_hw": "512x640", "mlflow.parentRunId": parent}, bench
+    )
+    result = build_report(uri, "study", out_dir=tmp / "out" / "study", expected=EXPECTED)
+
+    bare_id = log.client.create_experiment("bare", artifact_location=str(tmp / "artifacts_bare"))
+    for method in ("ir", "dbf"):
+        log.run(bare_id, eval_tags("", method, 0, attributes="missing"), metrics_of(method, 0))
+    bare = build_report(uri, "bare", out_dir=tmp / "out" / "bare")
+    return {"uri": uri, "tmp": tmp, "result": result, "bare": bare, "parent": parent, "ids": ids,
+            "old": old, "failed": failed, "client": log.client}  # fmt: skip
+
+
+def read(result, key: str, ext: str):
+    path = result.out_dir / "tables" / f"{key}.{ext}"
+    return pd.read_csv(path) if ext == "csv" else path.read_text()
+
+
+def cell(frame: pd.DataFrame, **where) -> pd.Series:
+    mask = np.ones(len(frame), bool)
+    for k, v in where.items():
+        mask &= (frame[k] == v).to_numpy()
+    assert mask.sum() == 1, where
+    return frame[mask].iloc[0]
+
+
+def test_every_table_in_all_three_formats(study):
+    for result in (study["result"], study["bare"]):
+        assert len(result.tables) == 9
+        for key in result.tables:
+            tex = read(result, key, "tex")
+            assert all(s in tex for s in (r"\begin{tabular}", r"\toprule", r"\midrule", r"\bottomrule"))
+            assert read(result, key, "md").count("|") > 2
+            assert not read(result, key, "csv").empty
+        assert result.report.exists()
+
+
+def test_mean_std_match_hand_computed_values(study):
+    result = study["result"]
+    det = read(result, "tab1_detection", "csv")
+    row = cell(det, split="val", method="ir", metric="ap50")
+    assert row["mean"] == pytest.approx(0.85) and row["std"] == pytest.approx(np.std([0.8, 0.9], ddof=1))
+    assert row["n"] == 2 and row["min"] == pytest.approx(0.8) and row["max"] == pytest.approx(0.9)
+    assert "0.850 ± 0.071" in read(result, "tab1_detection", "md")
+    assert r"$0.850 \pm 0.071$" in read(result, "tab1_detection", "tex")
+    assert cell(det, split="test", method="rgb", metric="ause")["mean"] == pytest.approx(0.65)
+    assert r"$\mathbf{0.6500 \pm 0.0707}$" in read(result, "tab1_detection", "tex")  # AUSE ↓, 4 decimals
+
+
+def test_best_is_bold_and_dms_ap_is_daggered_not_ranked(study):
+    md = read(study["result"], "tab1_detection", "md")
+    dbf_val = next(line for line in md.splitlines() if "| DBF |" in line)
+    dms_val = next(line for line in md.splitlines() if "| DMS |" in line)
+    rgb_val = next(line for line in md.splitlines() if "| RGB |" in line)
+    assert dbf_val.split(" | ")[2] == "**0.900 ± 0.071**"  # AP@0.5: best among ranked rows
+    assert dms_val.split(" | ")[2] == "0.930 ± 0.071†"  # higher, but † and not ranked
+    assert dms_val.split(" | ")[4] == "**0.930 ± 0.071**"  # mIoU of DMS is ranked and best
+    assert rgb_val.split(" | ")[6] == "**0.7500 ± 0.0707** |"  # AUSE ↓: lowest is best
+    assert rgb_val.count("**") == 2
+    tex = read(study["result"], "tab1_detection", "tex")
+    assert r"$\mathbf{0.900 \pm 0.071}$" in tex and r"$0.930 \pm 0.071^{\dagger}$" in tex
+    presence = read(study["result"], "tab3_presence", "md")
+    assert "| DMS |" not in presence
+    rgb = next(line for line in presence.splitlines() if "| RGB |" in line)
+    assert rgb.count("**") == 2  # only its ECE (lower is better) is best
+
+
+def test_cells_with_fewer_seeds_are_marked(study):
+    md = read(study["result"], "tab5_failure_auroc", "md")
+    rgb = next(line for line in md.splitlines() if line.startswith("| RGB"))
+    assert "0.700 ± — (n=1)" in rgb
+    assert "n=2 seeds" in md
+    ir = next(line for line in md.splitlines() if line.startswith("| IR"))
+    assert "**0.850 ± 0.071**" in ir  # u beats σ̂² for IR (σ̂² = u − 0.1)
+
+
+def test_missing_and_failed_runs_are_listed(study):
+    result = study["result"]
+    missing = pd.read_csv(result.out_dir / "missing_runs.csv", keep_default_na=False)
+    absent = missing[missing["status"] == "missing"]
+    assert sorted(zip(absent["seed"], absent["fusion"], strict=True)) == [(2, "dbf"), (2, "ir"), (2, "rgb")]
+    failed = cell(missing, status="FAILED")
+    assert failed["fusion"] == "naive" and failed["run_id"] == study["failed"]
+    assert len(missing) == 4
+    text = result.report.read_text()
+    section = text.split("## Missing and failed runs")[1].split("## ")[0]
+    assert study["failed"] in section and section.count("missing") >= 3
+    # the bare experiment has no expected list and no failures
+    assert "None: every expected run finished" in study["bare"].report.read_text()
+
+
+def test_duplicate_identity_counts_once_newest(study):
+    result = study["result"]
+    det = read(result, "tab1_detection", "csv")
+    row = cell(det, split="val", method="dbf", metric="ap50")
+    assert row["n"] == 2 and row["mean"] == pytest.approx(0.9)  # the old 0.1 run is not counted
+    dup = pd.read_csv(result.out_dir / "duplicates.csv")
+    assert dup["run_id"].tolist() == [study["old"]]
+    assert dup["kept_run_id"].tolist() == [study["ids"]["dbf", 0]] and dup["git_sha"].tolist() == ["old999"]
+    assert study["old"] in result.report.read_text().split("## Duplicate runs")[1]
+
+
+def test_conflict_theta_and_size_tables(study):
+    result = study["result"]
+    conflict = read(result, "tab2_conflict", "csv")
+    row = cell(conflict, split="val", metric="share_both")
+    assert row["mean"] == pytest.approx(0.71) and row["n"] == 2  # one value per seed, not per run
+    assert "71.0 ± 1.4 %" in read(result, "tab2_conflict", "md")
+    assert r"$1.5\times10^{-7} \pm 7.1\times10^{-8}$" in read(result, "tab2_conflict", "tex")
+    theta = read(result, "tab4_theta_sweep", "md")
+    assert "active in 1/2 seeds" in next(x for x in theta.splitlines() if x.startswith("| DBF"))
+    assert "inert" in next(x for x in theta.splitlines() if x.startswith("| IR"))
+    assert "0.53 ± 0.04" in theta
+    size = read(result, "tab8_sigma2_size", "csv")
+    gap = cell(size, modality="ir-rgb", bin="small", metric="ovl")
+    assert gap["mean"] == pytest.approx(0.29) and gap["std"] == pytest.approx(np.std([0.3, 0.28], ddof=1))
+    size_md = read(result, "tab8_sigma2_size", "md")
+    assert "| 16 | 4 |" in size_md and "0.290 ± 0.014" in size_md
+
+
+def test_attribute_table_and_its_not_available_path(study):
+    attrs = read(study["result"], "tab6_attributes", "csv")
+    row = cell(attrs, subset="TC", method="ir", metric="acc")
+    assert row["mean"] == pytest.approx(0.65) and row["n"] == 2
+    md = read(study["result"], "tab6_attributes", "md")
+    assert "TC-Easy" in md and "Thermal crossover by difficulty" in md
+    assert "**0.700 ± 0.071**" in next(x for x in md.splitlines() if x.startswith("| TC |"))  # DBF acc
+    bare = study["bare"]
+    assert read(bare, "tab6_attributes", "csv")["note"].tolist() == [
+        "attribute labels not available for this dataset"
+    ]
+    assert "attribute labels not available for this dataset" in bare.report.read_text()
+
+
+def test_efficiency_and_lambda_sweep(study):
+    eff = read(study["result"], "tab7_efficiency", "md")
+    assert (
+        "| IR | 7.95 | 28.40 | 82.5 | 150.0 |" in eff and "GFLOPs @ 512x640" in eff and "device: cpu" in eff
+    )
+    assert "no FINISHED efficiency" in read(study["bare"], "tab7_efficiency", "md")
+    lam = read(study["result"], "lambda_sweep", "csv")
+    assert sorted(lam["lambda"].unique().tolist()) == [0.5, 1.0]
+    assert cell(lam, method="dbf", metric="ap50", **{"lambda": 0.5})["mean"] == pytest.approx(0.91)
+    assert "fewer than two λ" in read(study["bare"], "lambda_sweep", "md")
+
+
+def test_figures_written_or_skipped_with_a_note(study):
+    result = study["result"]
+    names = sorted(p.name for p in result.figures)
+    assert names == ["reliability_test.png", "sigma2_by_outcome_val.png", "sparsification_test.png",
+                     "theta_sweep_val.png"]  # fmt: skip
+    for path in result.figures:
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
+        assert f"figures/{path.name}" in result.report.read_text()
+    bare = study["bare"]
+    assert bare.figures == () and len(bare.skipped) == 4
+    assert bare.report.read_text().count("_Skipped: no `curves/") == 4
+
+
+def test_report_logged_to_the_parent_run(study):
+    result = study["result"]
+    assert result.logged_to == study["parent"]
+    logged = {f.path for f in study["client"].list_artifacts(study["parent"], "report")}
+    assert {"report/report.md", "report/missing_runs.csv", "report/tables", "report/figures"} <= logged
+    assert study["bare"].logged_to is None
+
+
+def test_rebuild_replaces_the_folder_atomically(study):
+    out = study["tmp"] / "out" / "bare"
+    (out / "stale.txt").write_text("old")
+    build_report(study["uri"], "bare", out_dir=out)
+    assert not (out / "stale.txt").exists() and (out / "report.md").exists()
+    assert sorted(p.name for p in out.parent.iterdir()) == ["bare", "study"]
+
+
+def test_missing_experiment_or_store_is_a_config_error(study, tmp_path):
+    with pytest.raises(ConfigError, match=r"'nope'.*sqlite:///"):
+        build_report(study["uri"], "nope", out_dir=tmp_path / "x")
+    ghost = tmp_path / "ghost.db"
+    with pytest.raises(ConfigError, match="ghost.db"):
+        collect_runs(f"sqlite:///{ghost}", "study")
+    assert not ghost.exists() and not (tmp_path / "x").exists()
+
+
+def test_selection_prefers_defaults_and_rejects_ambiguity(study):
+    runs = collect_runs(study["uri"], "study")
+    chosen = select_runs(runs)
+    assert chosen.lambdas["dbf"] == "1.0" and chosen.encoding == "vacuous" and chosen.theta_cls == "auto"
+    assert len(chosen.runs) == 8
+    assert set(select_runs(runs, lam=0.5).runs.query("fusion == 'dbf'")["lambda"]) == {"0.5"}
+    with pytest.raises(ConfigError, match="lambda of dbf"):
+        select_runs(runs, lam=2)
+
+
+def test_bad_artifact_is_a_dataset_error_and_tracking_uri_is_restored(study):
+    before = mlflow.get_tracking_uri() if mlflow.is_tracking_uri_set() else None
+    runs = collect_runs(study["uri"], "study")
+    ir = runs.evals[runs.evals["run_id"] == study["ids"]["ir", 0]]
+    with pytest.raises(DatasetError, match=rf"{study['ids']['ir', 0]}.*attributes_test.csv.*'nope'"):
+        fetch_csvs(runs, ir, "tables/attributes_test.csv", required=("acc", "nope"))
+    assert fetch_csvs(runs, ir, "tables/absent.csv") == {}
+    assert (mlflow.get_tracking_uri() if mlflow.is_tracking_uri_set() else None) == before
+
+
+def test_experiment_without_runs_reports_every_table_as_empty(study, tmp_path):
+    study["client"].create_experiment("empty", artifact_location=str(tmp_path / "artifacts"))
+    result = build_report(
+        study["uri"], "empty", out_dir=tmp_path / "empty", expected=[{"seed": 0, "fusion": "ir"}]
+    )
+    assert result.missing[["seed", "fusion", "status"]].values.tolist() == [[0, "ir", "missing"]]
+    for key in result.tables:
+        assert "note" in read(result, key, "csv").columns
+    assert result.figures == () and result.logged_to is None

@@ -1,0 +1,299 @@
+"""``build_report``: one study's MLflow runs → ``reports/<experiment>/`` and the study's parent run.
+
+Layout of the output folder::
+
+    report.md            every table, figure links, the missing/failed and duplicate-run sections
+    missing_runs.csv     expected-but-absent and not-FINISHED runs (collect.missing_runs)
+    duplicates.csv       FINISHED runs superseded by a newer run of the same identity
+    tables/<key>.{csv,md,tex}
+    figures/<name>.png
+
+The folder is built under a temporary name beside ``out_dir`` and renamed into place (an existing
+report is replaced only once the new one is complete), then logged with ``log_artifacts`` under
+``report/`` of the newest ``kind=study`` run of the experiment, if there is one.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+import uuid
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import mlflow
+import pandas as pd
+
+from . import figures as fig
+from . import tables as tab
+from .collect import (
+    DEFAULT_ENCODING,
+    DEFAULT_LAMBDA,
+    DEFAULT_THETA,
+    IDENTITY,
+    StudyRuns,
+    collect_runs,
+    fetch_csvs,
+    missing_runs,
+    select_runs,
+    stack_csvs,
+)
+from .render import to_markdown, write_table
+
+
+@dataclass(frozen=True)
+class ReportResult:
+    """What :func:`build_report` wrote: the folder, the report, the run it was logged to (None if the
+    experiment has no study run), the missing/failed and duplicate runs, tables, figures and the
+    figures skipped (name → reason)."""
+
+    out_dir: Path
+    report: Path
+    logged_to: str | None
+    missing: pd.DataFrame
+    duplicates: pd.DataFrame
+    tables: tuple[str, ...]
+    figures: tuple[Path, ...]
+    skipped: dict[str, str] = field(default_factory=dict)
+
+
+def _by_method(frames: Mapping[str, pd.DataFrame], runs: pd.DataFrame) -> dict[str, list[pd.DataFrame]]:
+    """Per-run frames grouped by the run's fusion method, in the study's method order."""
+    method = runs.set_index("run_id")["fusion"]
+    grouped: dict[str, list[pd.DataFrame]] = {}
+    for run_id, frame in frames.items():
+        grouped.setdefault(method[run_id], []).append(frame)
+    return {m: grouped[m] for m in tab.ordered_methods(list(grouped))}
+
+
+@dataclass(frozen=True)
+class _FigureSpec:
+    name: str
+    title: str
+    artifact: str
+    required: tuple[str, ...]
+    methods: tuple[str, ...] | None
+    draw: Callable
+
+
+_FIGURES = (
+    _FigureSpec(
+        "sparsification_test",
+        "Sparsification curves (test)",
+        "curves/sparsification_test.csv",
+        ("fraction", "curve", "oracle"),
+        None,
+        fig.sparsification_figure,
+    ),
+    _FigureSpec(
+        "reliability_test",
+        "Reliability diagrams (test)",
+        "curves/reliability_test.csv",
+        ("bin_lo", "bin_hi", "confidence", "accuracy", "count"),
+        None,
+        fig.reliability_figure,
+    ),
+    _FigureSpec(
+        "sigma2_by_outcome_val",
+        "σ̂² by outcome, IR and RGB (val)",
+        "curves/sigma2_val.csv",
+        ("sigma2", "outcome"),
+        ("ir", "rgb"),
+        fig.sigma2_figure,
+    ),
+    _FigureSpec(
+        "theta_sweep_val",
+        "θ_cls sweep (val)",
+        "curves/theta_sweep_val.csv",
+        ("theta", "acc"),
+        None,
+        fig.theta_figure,
+    ),
+)
+ATTRIBUTE_COLUMNS = ("sequences", "frames", "acc", "ece", "rho_u_iou", "mean_u")
+SIZE_COLUMNS = ("size_lo", "size_hi", "frames", "failures", "ovl", "auroc")
+
+
+def _figures(study: StudyRuns, runs: pd.DataFrame, folder: Path) -> tuple[list[tuple[str, str, str]], dict]:
+    """Draw every figure whose input exists; returns (name, title, markdown line) and skip reasons."""
+    lines, skipped = [], {}
+    for spec in _FIGURES:
+        subset = runs if spec.methods is None else runs[runs["fusion"].isin(spec.methods)]
+        frames = fetch_csvs(study, subset, spec.artifact, required=spec.required)
+        try:
+            if not frames:
+                raise fig.NoData(f"no `{spec.artifact}` artifact on any selected run")
+            path = spec.draw(_by_method(frames, subset), folder / f"{spec.name}.png")
+        except fig.NoData as err:
+            skipped[spec.name] = str(err)
+            lines.append((spec.name, spec.title, f"_Skipped: {err}._"))
+            continue
+        text = f"![{spec.title}](figures/{path.name})"
+        if len(frames) < len(subset):
+            text += (
+                f"\n\n_{len(subset) - len(frames)} of {len(subset)} selected runs lack `{spec.artifact}`._"
+            )
+        lines.append((spec.name, spec.title, text))
+    return lines, skipped
+
+
+def _tables(study: StudyRuns, selection) -> list[tab.Table]:
+    runs = selection.runs
+    metrics = selection.metrics(study)
+    attr_runs = runs[runs["fusion"].isin(tab.ATTRIBUTE_METHODS) & (runs["attributes"] != "missing")]
+    attributes = fetch_csvs(
+        study, attr_runs, "tables/attributes_test.csv", required=ATTRIBUTE_COLUMNS, index_col=0
+    )
+    size_runs = runs[runs["fusion"].isin(["ir", "rgb"])]
+    sizes = fetch_csvs(study, size_runs, "tables/sigma2_size_val.csv", required=SIZE_COLUMNS, index_col=0)
+    evals = study.evals
+    sweep_ids = evals.loc[
+        evals["counted"]
+        & (evals["encoding"] == selection.encoding)
+        & (evals["theta_cls"] == selection.theta_cls),
+        "run_id",
+    ]
+    return [
+        tab.detection_table(metrics),
+        tab.conflict_table(metrics),
+        tab.presence_table(metrics),
+        tab.theta_table(metrics),
+        tab.failure_table(metrics),
+        tab.attribute_table(stack_csvs(attributes, runs)),
+        tab.efficiency_table(study.bench, study.bench_tags),
+        tab.sigma2_size_table(stack_csvs(sizes, runs)),
+        tab.lambda_table(study.metrics[study.metrics["run_id"].isin(sweep_ids)]),
+    ]
+
+
+def _md_frame(frame: pd.DataFrame) -> str:
+    header = (
+        "| " + " | ".join(map(str, frame.columns)) + " |\n|" + "|".join("---" for _ in frame.columns) + "|\n"
+    )
+    body = "".join("| " + " | ".join(str(v) for v in row) + " |\n" for row in frame.itertuples(index=False))
+    return header + body
+
+
+def _header(study: StudyRuns, selection, parent: str | None) -> str:
+    evals = study.evals
+    counted = evals[evals["counted"]]
+    used = selection.runs
+    shas = sorted(set(used["git_sha"]) - {""})
+    lambdas = ", ".join(f"{tab.DISPLAY.get(m, m)} λ={v or '—'}" for m, v in selection.lambdas.items())
+    lines = [
+        f"# uavfuse report — {study.experiment}",
+        "",
+        f"- Tracking URI: `{study.tracking_uri}`; experiment id {study.experiment_id}",
+        f"- Generated: {datetime.now(UTC).strftime('%Y-%m-%d %H:%M:%S')} UTC",
+        f"- Eval runs: {len(evals)} logged, {len(counted)} counted (FINISHED, newest per identity), "
+        f"{len(used)} used in the tables; seeds used: {sorted(set(used['seed'].tolist()))}",
+        f"- Selection for tables 1–6, 8 and the figures: encoding={selection.encoding or '—'}, "
+        f"θ_cls={selection.theta_cls or '—'}; {lambdas or 'no runs'}",
+        f"- git sha of the runs used: {', '.join(shas) if shas else 'not tagged'}",
+        f"- Parent run: {f'{parent} (report logged under its `report/` artifacts)' if parent else 'none'}",
+    ]
+    if len(shas) > 1:
+        lines.append("- **Warning:** the runs used come from more than one git sha.")
+    return "\n".join(lines) + "\n"
+
+
+def _missing_section(missing: pd.DataFrame, expected) -> str:
+    text = "## Missing and failed runs\n\n"
+    if expected is None:
+        text += "No expected runs were given; listed are the eval runs that did not finish.\n\n"
+    if missing.empty:
+        return text + "None: every expected run finished and no eval run failed.\n"
+    return (
+        text
+        + f"{len(missing)} run(s), not averaged into any table (`missing_runs.csv`):\n\n"
+        + _md_frame(missing)
+    )
+
+
+def _duplicate_section(study: StudyRuns) -> str:
+    text = "## Duplicate runs\n\n"
+    dup = study.duplicates
+    bench_runs = int(study.bench_tags.get("bench_runs", "0") or 0)
+    if dup.empty and bench_runs <= 1:
+        return text + "None.\n"
+    if not dup.empty:
+        text += (
+            f"{len(dup)} FINISHED run(s) share the identity ({', '.join(IDENTITY)}) of a newer run and are "
+            "not counted; only the newest counts (`duplicates.csv`):\n\n" + _md_frame(dup)
+        )
+    if bench_runs > 1:
+        text += (
+            f"\n{bench_runs} FINISHED bench runs; table 7 uses the newest ({study.bench_tags['run_id']}).\n"
+        )
+    return text
+
+
+def _replace_dir(tmp: Path, out: Path) -> None:
+    """Move the finished ``tmp`` folder to ``out``, replacing an existing one only at the end."""
+    old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
+    if out.exists():
+        out.rename(old)
+    tmp.rename(out)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def build_report(
+    tracking_uri: str,
+    experiment: str,
+    *,
+    out_dir: str | Path | None = None,
+    expected: Sequence[Mapping[str, object]] | None = None,
+    lam: float = DEFAULT_LAMBDA,
+    encoding: str = DEFAULT_ENCODING,
+    theta_cls: str = DEFAULT_THETA,
+    log_to_parent: bool = True,
+) -> ReportResult:
+    """Aggregate ``experiment``'s runs at ``tracking_uri`` into ``out_dir`` (default
+    ``reports/<experiment>``; module docs). ``expected``: dicts of identity tag values (seed, fusion,
+    lambda, theta_cls, encoding; any subset) that must each have a FINISHED run. ``lam``,
+    ``encoding``, ``theta_cls``: the cell of tables 1–6, 8 and the figures (collect.select_runs).
+    Raises ConfigError for a missing store or experiment or an ambiguous selection."""
+    study = collect_runs(tracking_uri, experiment)
+    selection = select_runs(study, lam=lam, encoding=encoding, theta_cls=theta_cls)
+    missing = missing_runs(study, expected)
+    out = Path(out_dir) if out_dir is not None else Path("reports") / experiment.replace("/", "_")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+    parent = study.parent_run_id if log_to_parent else None
+    try:
+        tables = _tables(study, selection)
+        for table in tables:
+            write_table(table, tmp / "tables")
+        figure_lines, skipped = _figures(study, selection.runs, tmp / "figures")
+        missing.to_csv(tmp / "missing_runs.csv", index=False)
+        study.duplicates.to_csv(tmp / "duplicates.csv", index=False)
+        parts = [
+            _header(study, selection, parent),
+            _missing_section(missing, expected),
+            _duplicate_section(study),
+        ]
+        parts.append("## Tables\n")
+        for table in tables:
+            links = f"[csv](tables/{table.key}.csv) · [tex](tables/{table.key}.tex)"
+            parts.append(f"### {table.title}\n\n{links}\n\n{to_markdown(table)}")
+        parts.append("## Figures\n")
+        parts += [f"### {title}\n\n{text}\n" for _, title, text in figure_lines]
+        (tmp / "report.md").write_text("\n".join(parts), encoding="utf-8")
+        _replace_dir(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if parent is not None:
+        mlflow.MlflowClient(tracking_uri).log_artifacts(parent, str(out), artifact_path="report")
+    return ReportResult(
+        out_dir=out,
+        report=out / "report.md",
+        logged_to=parent,
+        missing=missing,
+        duplicates=study.duplicates,
+        tables=tuple(t.key for t in tables),
+        figures=tuple(sorted((out / "figures").glob("*.png"))),
+        skipped=skipped,
+    )
