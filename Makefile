@@ -9,6 +9,10 @@ PIP := $(VENV)/bin/pip
 TORCH_SPEC ?= torch==2.13.0
 TORCH_INDEX ?=
 PYTEST_ARGS ?=
+EXP ?= default
+ARGS ?=
+MLFLOW_DB ?= $(CURDIR)/mlflow.db
+UI_PORT ?= 5000
 
 .DEFAULT_GOAL := help
 
@@ -29,6 +33,18 @@ setup: $(VENV)/.installed ## Create .venv and install uavfuse (editable) with de
 .PHONY: test
 test: $(VENV)/.installed ## Run the test suite (unit, property and smoke tests)
 	$(PY) -m pytest -q -m "not benchmark" $(PYTEST_ARGS)
+
+.PHONY: run
+run: $(VENV)/.installed ## The main job: the CPU demo study end to end (EXP=default; extra overrides in ARGS)
+	$(VENV)/bin/uavfuse run experiment=$(EXP) $(ARGS)
+
+.PHONY: report
+report: $(VENV)/.installed ## Rebuild reports/<EXP>/ from MLflow, listing missing or failed runs
+	$(VENV)/bin/uavfuse report experiment=$(EXP) $(ARGS)
+
+.PHONY: ui
+ui: $(VENV)/.installed ## Open the MLflow UI on 127.0.0.1 (port UI_PORT=5000) against the project's tracking database
+	$(VENV)/bin/mlflow ui --backend-store-uri sqlite:///$(MLFLOW_DB) --host 127.0.0.1 --port $(UI_PORT)
 
 .PHONY: lint
 lint: $(VENV)/.installed ## Lint and format-check with ruff

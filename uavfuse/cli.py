@@ -3,7 +3,8 @@
 ``main()`` matches the leading words of ``sys.argv`` against ``COMMANDS``, removes them from
 ``sys.argv`` and runs the command's task under ``hydra.main`` with the repository's ``conf/`` folder
 (the package is installed editable) and the command's primary config. Everything after the words is
-Hydra's: overrides (``key=value``), ``--help``, ``--cfg job``, ``-m`` and so on. A command's task is a
+Hydra's: overrides (``key=value``), ``--help``, ``--cfg job``, ``-m`` and so on; with no command words
+(``uavfuse -m experiment=paper``) the command is ``run``. A command's task is a
 ``"module:function"`` imported only when that command runs, so ``uavfuse --help`` stays fast and new
 commands are one more row in ``COMMANDS``.
 """
@@ -35,7 +36,32 @@ COMMANDS: tuple[Command, ...] = (
         "uavfuse.data.synth.app:run",
         "write the synthetic Anti-UAV RGB-T dataset (synth=tiny|default|paper out=<dir> seed=<n>)",
     ),
+    Command(
+        ("run",),
+        "config",
+        "uavfuse.pipeline.app:run",
+        "the main job: train, record, fuse, evaluate, benchmark, report (experiment=default|smoke|paper)",
+    ),
+    Command(
+        ("train",),
+        "config",
+        "uavfuse.pipeline.app:train",
+        "train (or reuse) both streams' stages and the gate",
+    ),
+    Command(
+        ("infer",), "config", "uavfuse.pipeline.app:infer", "per-frame records of both streams on every split"
+    ),
+    Command(
+        ("report",), "config", "uavfuse.pipeline.app:report", "rebuild reports/<study>/ from the MLflow runs"
+    ),
+    Command(
+        ("bench",),
+        "config",
+        "uavfuse.pipeline.app:bench",
+        "the efficiency table: params, GFLOPs, FPS per method",
+    ),
 )
+DEFAULT_COMMAND = ("run",)
 
 
 def usage(commands: tuple[Command, ...] = COMMANDS) -> str:
@@ -69,6 +95,8 @@ def main() -> None:
         print(usage())
         return
     command = find_command(args)
+    if command is None and ("=" in args[0] or args[0].startswith("-")):  # `uavfuse -m experiment=...`
+        command, args = find_command(list(DEFAULT_COMMAND)), [*DEFAULT_COMMAND, *args]
     if command is None:
         # "uavfuse data" lists the data commands; anything else lists them all
         below = tuple(c for c in COMMANDS if len(args) < len(c.words) and c.words[: len(args)] == tuple(args))

@@ -10,14 +10,24 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.synth import generate_dataset
 from uavfuse.data.synth.config import register_configs
 from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.pipeline.artifacts import ArtifactStore
-from uavfuse.pipeline.study import eval_config, eval_jobs, open_tracking, run_study, train_seed
+from uavfuse.pipeline.study import (
+    Tracking,
+    eval_config,
+    eval_jobs,
+    open_tracking,
+    run_study,
+    stream_cfg,
+    train_seed,
+)
+from uavfuse.pipeline.tracking import end_run
+from uavfuse.pipeline.train import train_stream
 
 log = logging.getLogger(__name__)
 register_configs()
@@ -65,13 +75,47 @@ def _print_summary(report) -> None:
         print(f"warning: {len(report.missing)} expected runs are missing or failed (see {report.report})")
 
 
+def bench_study(cfg: DictConfig, tracking: Tracking) -> str:
+    """Time every method end to end with the first seed's trained streams; logs a ``kind=bench`` run."""
+    from uavfuse.pipeline.bench import log_bench, run_bench
+
+    store = ArtifactStore(cfg.paths.artifacts)
+    seed = int(cfg.seeds[0])
+    models = {m: train_stream(stream_cfg(cfg, m), m, seed, store)["evidential"] for m in cfg.modalities}
+    gate = train_seed(cfg, seed, store).gate
+    result = run_bench(
+        models,
+        cfg.data.root,
+        split=cfg.bench.split,
+        img_size=OmegaConf.to_container(cfg.img_size, resolve=True),
+        device="cuda" if cfg.trainer.accelerator == "gpu" else "cpu",
+        batch_size=int(cfg.bench.batch_size),
+        warmup=int(cfg.bench.warmup),
+        repeats=int(cfg.bench.repeats),
+        methods=eval_config(cfg).methods,
+        gate=gate,
+    )
+    print(result.table.to_string())
+    return log_bench(result, tracking.uri, tracking.experiment_id, tracking.parent_run_id, {"seed": seed})
+
+
+def bench(cfg: DictConfig) -> None:
+    """``uavfuse bench``: the efficiency run alone (trains what is missing), then the report."""
+    ensure_dataset(cfg)
+    tracking = open_tracking(cfg)
+    failed = True
+    try:
+        bench_study(cfg, tracking)
+        failed = False
+    finally:
+        end_run(tracking.uri, tracking.parent_run_id, failed=failed)
+
+
 def run(cfg: DictConfig) -> None:
     """The main job (``uavfuse run`` / ``make run``)."""
     ensure_dataset(cfg)
     tracking = run_study(cfg)
     if cfg.bench.enabled:
-        from uavfuse.pipeline.bench_job import bench_study
-
         bench_study(cfg, tracking)
     if cfg.report.enabled:
         _print_summary(build_study_report(cfg))
