@@ -54,3 +54,4 @@ lint: $(VENV)/.installed ## Lint and format-check with ruff
 .PHONY: bench
 bench: $(VENV)/.installed ## Run the speed benchmarks (numbers, not pass/fail)
 	$(PY) benchmarks/bench_metrics.py
+	$(PY) benchmarks/bench_fusion.py
