@@ -38,6 +38,16 @@ test: $(VENV)/.installed ## Run the test suite (unit, property and smoke tests)
 run: $(VENV)/.installed ## The main job: the CPU demo study end to end (EXP=default; extra overrides in ARGS)
 	$(VENV)/bin/uavfuse run experiment=$(EXP) $(ARGS)
 
+LAUNCHER ?=
+SWEEP_ARGS = experiment=$(EXP) $(if $(LAUNCHER),hydra/launcher=$(LAUNCHER)) $(ARGS)
+# Phase 1 pins the evaluation axes, so the seeds are the only swept axis: one training job per seed.
+PIN_EVAL = 'eval.methods=[dms]' 'eval.lambdas=[1.0]' 'eval.encodings=[vacuous]' eval.theta_cls=auto
+
+.PHONY: sweep
+sweep: $(VENV)/.installed ## Sweep an experiment (EXP=paper LAUNCHER=snellius): train phase, then evaluation jobs, then the report
+	$(VENV)/bin/uavfuse train -m phase=train $(SWEEP_ARGS) $(PIN_EVAL)
+	$(VENV)/bin/uavfuse run -m phase=eval $(SWEEP_ARGS)
+
 .PHONY: report
 report: $(VENV)/.installed ## Rebuild reports/<EXP>/ from MLflow, listing missing or failed runs
 	$(VENV)/bin/uavfuse report experiment=$(EXP) $(ARGS)

@@ -20,6 +20,8 @@ img_size:                 # network input [H, W] per modality; null = the study'
   infrared: null
   visible: null
 
+phase: all                # all | train | eval (a sweep's two phases; eval jobs never train)
+
 dataset:
   generate: true          # generate the synthetic set (dataset.synth) when data.root holds no dataset
 
@@ -38,6 +40,9 @@ logger:
   tracking_uri: sqlite:///${paths.root}/mlflow.db
 
 hydra:
+  callbacks:
+    study:                  # MLflow database, experiment and parent run before a multirun; report after
+      _target_: uavfuse.pipeline.sweep.StudySweepCallback
   run:
     dir: ${paths.root}/outputs/${study}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -18,3 +18,11 @@ eval:
   lambdas: [0.25, 0.5, 1.0, 2.0, 4.0]
 bench:
   batch_size: 32
+
+# `make sweep EXP=paper data.root=...`: phase 1 trains one job per seed; phase 2 runs one evaluation job
+# per seed x method (each DBF job evaluates every λ above); θ_cls calibrated on val (auto).
+hydra:
+  sweeper:
+    params:
+      seeds: "[0],[1],[2]"
+      eval.methods: "[ir],[rgb],[naive],[abf],[dbf],[dbf_doc],[gated],[dms]"

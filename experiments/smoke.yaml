@@ -21,3 +21,11 @@ bench:
   batch_size: 2
   warmup: 1
   repeats: 2
+
+# `uavfuse -m experiment=smoke` (and `make sweep EXP=smoke`): 2 seeds x 2 methods x 2 λ jobs.
+hydra:
+  sweeper:
+    params:
+      seeds: "[0],[1]"
+      eval.methods: "[abf],[dbf]"
+      eval.lambdas: "[0.5],[1.0]"

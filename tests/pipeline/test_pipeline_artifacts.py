@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from uavfuse.errors import ConfigError
 from uavfuse.pipeline.artifacts import ArtifactStore, artifact_key
 
 
@@ -84,3 +85,12 @@ def test_parallel_jobs_build_once(tmp_path):
         p.join(30)
     assert all(p.exitcode == 0 for p in procs)
     assert counter.read_text() == "x"
+
+
+def test_read_only_store_reuses_but_never_builds(tmp_path):
+    ArtifactStore(tmp_path).get_or_build("baseline", {"seed": 0}, lambda work: None)
+    store = ArtifactStore(tmp_path, read_only=True)
+    _, built = store.get_or_build("baseline", {"seed": 0}, lambda work: pytest.fail("must not build"))
+    assert not built
+    with pytest.raises(ConfigError, match="read-only"):
+        store.get_or_build("baseline", {"seed": 1}, lambda work: pytest.fail("must not build"))

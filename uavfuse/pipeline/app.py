@@ -8,6 +8,7 @@ and the report, whose detection table it prints together with where the rest is.
 from __future__ import annotations
 
 import logging
+from dataclasses import replace
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
@@ -26,6 +27,7 @@ from uavfuse.pipeline.study import (
     stream_cfg,
     train_seed,
 )
+from uavfuse.pipeline.sweep import check_phase, in_multirun, parent_run_file
 from uavfuse.pipeline.tracking import end_run
 from uavfuse.pipeline.train import train_stream
 
@@ -53,19 +55,19 @@ def expected_runs(cfg: DictConfig) -> list[dict[str, object]]:
     return [{**job.tags, "theta_cls": str(ev.theta_cls)} for job in eval_jobs(cfg.seeds, ev)]
 
 
-def build_study_report(cfg: DictConfig):
-    """``reports/<study>/`` from the study's MLflow runs; returns the report result."""
+def build_study_report(cfg: DictConfig, expected: list[dict[str, object]] | None = None):
+    """``reports/<study>/`` from the study's MLflow runs (``expected``: default the config's jobs)."""
     from uavfuse.report import build_report
 
     return build_report(
         cfg.logger.tracking_uri,
         cfg.study,
         out_dir=Path(cfg.paths.reports) / cfg.study,
-        expected=expected_runs(cfg),
+        expected=expected if expected is not None else expected_runs(cfg),
     )
 
 
-def _print_summary(report) -> None:
+def print_summary(report) -> None:
     detection = report.out_dir / "tables" / "tab1_detection.md"
     if detection.is_file():
         print(detection.read_text())
@@ -112,13 +114,26 @@ def bench(cfg: DictConfig) -> None:
 
 
 def run(cfg: DictConfig) -> None:
-    """The main job (``uavfuse run`` / ``make run``)."""
+    """The main job (``uavfuse run`` / ``make run``); under ``-m`` one sweep job (no bench, no report:
+    the sweep's callback reports once at the end)."""
+    phase = check_phase(cfg)
+    store = ArtifactStore(cfg.paths.artifacts, read_only=phase == "eval")
+    if in_multirun():
+        parent = parent_run_file().read_text().strip()
+        run_study(cfg, store, replace(open_tracking(cfg, parent=False), parent_run_id=parent))
+        return
     ensure_dataset(cfg)
-    tracking = run_study(cfg)
+    tracking = open_tracking(cfg)
+    try:
+        run_study(cfg, store, tracking)
+    except BaseException:
+        end_run(tracking.uri, tracking.parent_run_id, failed=True)
+        raise
+    end_run(tracking.uri, tracking.parent_run_id)
     if cfg.bench.enabled:
         bench_study(cfg, tracking)
     if cfg.report.enabled:
-        _print_summary(build_study_report(cfg))
+        print_summary(build_study_report(cfg))
 
 
 def train(cfg: DictConfig) -> None:
@@ -147,4 +162,4 @@ def report(cfg: DictConfig) -> None:
     """Rebuild ``reports/<study>/`` from MLflow alone, stating which expected runs are missing or failed."""
     if not cfg.logger.tracking_uri:
         raise ConfigError("logger.tracking_uri is empty: the report needs the study's MLflow database")
-    _print_summary(build_study_report(cfg))
+    print_summary(build_study_report(cfg))

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from uavfuse import __version__
+from uavfuse.errors import ConfigError
 
 META_FILE = "meta.json"
 
@@ -69,10 +70,12 @@ class Artifact:
 
 
 class ArtifactStore:
-    """Artifacts under one root folder; ``get_or_build`` is the only way a stage output comes to exist."""
+    """Artifacts under one root folder; ``get_or_build`` is the only way a stage output comes to exist.
+    A ``read_only`` store (the evaluation phase of a sweep) never builds: a missing artifact is an error."""
 
-    def __init__(self, root: str | Path):
+    def __init__(self, root: str | Path, *, read_only: bool = False):
         self.root = Path(root)
+        self.read_only = read_only
 
     def path(self, stage: str, key: str) -> Path:
         return self.root / stage / key
@@ -106,6 +109,14 @@ class ArtifactStore:
         The returned mapping from ``build`` is stored in ``meta.json`` next to config and upstream keys.
         """
         key = artifact_key(stage, config, upstream)
+        if self.read_only:
+            found = self.find(stage, key)
+            if found is None:
+                raise ConfigError(
+                    f"artifact {stage}/{key} is not in {self.root} and this store is read-only "
+                    "(an evaluation job never trains): run the train phase first (make sweep does)"
+                )
+            return found, False
         with self._lock(stage, key):
             found = self.find(stage, key)
             if found is not None:

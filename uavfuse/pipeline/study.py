@@ -31,7 +31,6 @@ from uavfuse.pipeline.paired import PairedFrames, pair_records
 from uavfuse.pipeline.records import read_records
 from uavfuse.pipeline.tracking import (
     default_tracking_uri,
-    end_run,
     ensure_experiment,
     finished_run,
     git_sha,
@@ -193,20 +192,14 @@ def run_evaluation(
     )
 
 
-def run_study(cfg: DictConfig) -> Tracking:
-    """Train what is missing, evaluate every job of the experiment, and close the parent run."""
-    store = ArtifactStore(cfg.paths.artifacts)
-    tracking = open_tracking(cfg)
-    failed = True
-    try:
-        ev = eval_config(cfg)
-        jobs = eval_jobs(cfg.seeds, ev)
-        for seed in cfg.seeds:
-            seed_artifacts = train_seed(cfg, int(seed), store, need_gate="gated" in ev.methods)
-            splits = paired_splits(seed_artifacts)
-            for job in (j for j in jobs if j.seed == seed):
-                run_evaluation(cfg, job, seed_artifacts, tracking, splits)
-        failed = False
-    finally:
-        end_run(tracking.uri, tracking.parent_run_id, failed=failed)
+def run_study(cfg: DictConfig, store: ArtifactStore, tracking: Tracking) -> Tracking:
+    """Train what is missing (unless ``store`` is read-only) and evaluate every job of ``cfg`` as a child
+    of ``tracking``'s parent run."""
+    ev = eval_config(cfg)
+    jobs = eval_jobs(cfg.seeds, ev)
+    for seed in cfg.seeds:
+        seed_artifacts = train_seed(cfg, int(seed), store, need_gate="gated" in ev.methods)
+        splits = paired_splits(seed_artifacts)
+        for job in (j for j in jobs if j.seed == seed):
+            run_evaluation(cfg, job, seed_artifacts, tracking, splits)
     return tracking

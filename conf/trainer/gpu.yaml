@@ -1,0 +1,7 @@
+# One GPU (schema: uavfuse.pipeline.train.TrainerConfig); never part of an artifact key.
+accelerator: gpu
+devices: 1
+progress_bar: true
+log_every_n_steps: 50
+checkpoint_every_n_steps: 500
+infer_batch_size: 64
