@@ -1,0 +1,131 @@
+"""End to end through the console script, in-process: the main job and the sweep on the smoke study.
+
+One tiny synthetic split and one artifact store are shared by every test here, so training happens once
+(in the main job) and the sweeps that follow must reuse it.
+"""
+
+import multiprocessing as mp
+import sys
+
+import mlflow
+import pandas as pd
+import pytest
+from mlflow.tracking import MlflowClient
+
+from uavfuse import cli
+from uavfuse.pipeline.evaluate import Evaluation
+from uavfuse.pipeline.tracking import ensure_experiment, log_evaluation
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory):
+    path = tmp_path_factory.mktemp("study")
+    with pytest.MonkeyPatch.context() as mp_:
+        mp_.setenv("UAVFUSE_ROOT", str(path))
+        mp_.chdir(path)
+        yield path
+
+
+def uavfuse(*args):
+    """Run the console script in-process; Hydra reports errors with SystemExit(1)."""
+    saved = sys.argv
+    sys.argv = ["uavfuse", *args]
+    try:
+        cli.main()
+    finally:
+        sys.argv = saved
+
+
+def runs(root, study, kind="eval"):
+    uri = f"sqlite:///{root}/mlflow.db"
+    mlflow.set_tracking_uri(uri)
+    return mlflow.search_runs(experiment_names=[study], filter_string=f"tags.kind = '{kind}'")
+
+
+def artifact_dirs(root):
+    return sorted(p.name for p in (root / "artifacts").glob("*/*") if p.is_dir())
+
+
+@pytest.fixture(scope="module")
+def main_job(root):
+    uavfuse("run", "experiment=smoke")
+    return root
+
+
+def test_main_job_writes_every_table_and_figure(main_job, capsys):
+    report = main_job / "reports" / "smoke"
+    for key in (
+        "tab1_detection",
+        "tab2_conflict",
+        "tab3_presence",
+        "tab4_theta_sweep",
+        "tab5_failure_auroc",
+        "tab6_attributes",
+        "tab7_efficiency",
+        "tab8_sigma2_size",
+    ):
+        for ext in ("csv", "md", "tex"):
+            assert (report / "tables" / f"{key}.{ext}").is_file(), (key, ext)
+    assert (report / "report.md").is_file()
+    assert any((report / "figures").glob("*.png"))
+    detection = pd.read_csv(report / "tables" / "tab1_detection.csv")
+    assert len(detection) > 0
+    evals = runs(main_job, "smoke")
+    assert len(evals) == 2 * 8 and set(evals["status"]) == {"FINISHED"}
+    assert len(runs(main_job, "smoke", "bench")) == 1
+    parents = runs(main_job, "smoke", "study")
+    assert len(parents) == 1 and set(evals["tags.mlflow.parentRunId"]) == {parents["run_id"][0]}
+
+
+def test_rerunning_the_main_job_trains_and_counts_nothing_twice(main_job):
+    before = artifact_dirs(main_job)
+    uavfuse("run", "experiment=smoke", "bench.enabled=false")
+    assert artifact_dirs(main_job) == before
+    assert len(runs(main_job, "smoke")) == 2 * 8
+
+
+def test_smoke_sweep_children_mean_std_and_idempotent_rerun(main_job):
+    before = artifact_dirs(main_job)
+    uavfuse("-m", "experiment=smoke", "study=smoke_sweep")
+    evals = runs(main_job, "smoke_sweep")
+    # abf does not depend on λ: its two λ jobs per seed are one configuration
+    assert len(evals) == 2 * 1 + 2 * 2
+    parents = runs(main_job, "smoke_sweep", "study")
+    assert len(parents) == 1 and set(evals["tags.mlflow.parentRunId"]) == {parents["run_id"][0]}
+    assert artifact_dirs(main_job) == before, "the sweep must reuse the main job's training"
+    table = pd.read_csv(main_job / "reports" / "smoke_sweep" / "tables" / "lambda_sweep.csv")
+    assert len(table) > 0
+    uavfuse("-m", "experiment=smoke", "study=smoke_sweep", "phase=eval")
+    assert len(runs(main_job, "smoke_sweep")) == len(evals)
+    assert artifact_dirs(main_job) == before
+
+
+def test_failed_job_is_reported_missing(main_job):
+    with pytest.raises(SystemExit):
+        uavfuse(
+            "-m", "experiment=smoke", "study=smoke_fail", "phase=eval", "seeds=[0],[7]", "eval.methods=[abf]"
+        )
+    uavfuse("report", "experiment=smoke", "study=smoke_fail", "seeds=[0,7]", "eval.methods=[abf]")
+    missing = pd.read_csv(main_job / "reports" / "smoke_fail" / "missing_runs.csv")
+    assert missing["seed"].astype(int).tolist() == [7]
+
+
+def _log_one(uri, experiment_id, seed):
+    evaluation = Evaluation(metrics={"test/acc": 0.5 + seed / 10})
+    tags = {"seed": str(seed), "fusion": "abf", "lambda": "1.0", "theta_cls": "auto", "encoding": "vacuous"}
+    log_evaluation(uri, experiment_id, evaluation, tags=tags, params={"seed": seed})
+
+
+def test_four_parallel_jobs_lose_no_run(tmp_path):
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    experiment_id = ensure_experiment(uri, "parallel", tmp_path / "mlartifacts")
+    procs = [mp.get_context("spawn").Process(target=_log_one, args=(uri, experiment_id, s)) for s in range(4)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(120)
+    assert [p.exitcode for p in procs] == [0, 0, 0, 0]
+    logged = MlflowClient(uri).search_runs([experiment_id])
+    assert sorted(int(r.data.tags["seed"]) for r in logged) == [0, 1, 2, 3]
