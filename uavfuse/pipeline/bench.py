@@ -53,15 +53,18 @@ from uavfuse.detector import YOLOv5, count_parameters, flops, letterbox, select_
 from uavfuse.detector.model import NETWORK_STRIDE
 from uavfuse.detector.postprocess import FrameDetections
 from uavfuse.errors import ConfigError, DatasetError
-from uavfuse.evidential import GateMLP, Opinion, fuse, gated_fusion, objectness_encoding
+from uavfuse.evidential import GateMLP, Opinion
 from uavfuse.pipeline.artifacts import Artifact
 from uavfuse.pipeline.methods import (
-    BELIEF_FUSION,
     ENCODINGS,
     FUSION_ORDER,
     METHODS,
     STREAM_METHODS,
-    UNCERTAINTY_GATED,
+    encode,
+    fused_opinion,
+    gate_signal,
+    method_modalities,
+    ranking_score,
 )
 from uavfuse.pipeline.tracking import end_run, log_metrics, log_params, log_tables, start_run
 from uavfuse.pipeline.train import load_gate, load_stage_model
@@ -89,11 +92,7 @@ def method_streams(method: str, available: Sequence[str] = FUSION_ORDER) -> tupl
     ``available``."""
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; expected one of {METHODS}")
-    if method in STREAM_METHODS:
-        return (STREAM_METHODS[method],)
-    return tuple(m for m in FUSION_ORDER if m in available) + tuple(
-        m for m in available if m not in FUSION_ORDER
-    )
+    return method_modalities(method, available)
 
 
 def _short(modality: str) -> str:
@@ -177,13 +176,6 @@ class FusedFrames(NamedTuple):
     emitted: Tensor
 
 
-def _opinion(det: FrameDetections, encoding: str) -> Opinion:
-    opinion = Opinion(det.belief, det.uncertainty)
-    if encoding == "objectness":
-        opinion = objectness_encoding(opinion, det.objectness, det.detected)
-    return opinion
-
-
 def fuse_detections(
     method: str,
     detections: Mapping[str, FrameDetections],
@@ -205,7 +197,10 @@ def fuse_detections(
             f"method {method!r} needs the detections of {list(needed)}; got {sorted(detections)}"
         )
     dets = [detections[m] for m in modalities]
-    opinions = {m: _opinion(detections[m], encoding) for m in modalities}
+    opinions = {
+        m: encode(Opinion(d.belief, d.uncertainty), d.objectness, d.detected, encoding)
+        for m, d in zip(modalities, dets, strict=True)
+    }
     detected = torch.stack([d.detected for d in dets], dim=1)  # [B, M]
     sigma2 = torch.stack([d.sigma2 for d in dets], dim=1)
     any_detected = detected.any(dim=1)
@@ -216,27 +211,10 @@ def fuse_detections(
     box = torch.stack([d.box_xywh for d in dets], dim=1)[rows, pick]
     box = torch.where(any_detected[:, None], box, torch.nan)
     chosen_sigma2 = torch.where(any_detected, sigma2[rows, pick], torch.inf)
-
-    if method in STREAM_METHODS:
-        fused = opinions[modalities[0]]
-    elif method in BELIEF_FUSION:
-        fused = fuse(method, [opinions[m] for m in modalities], lam=lam)
-    elif method == "gated":
-        if gate is None:
-            raise ConfigError("method 'gated' needs the gate MLP")
-        b_rgb, b_ir = opinions["visible"].belief, opinions["infrared"].belief
-        g = gate(b_rgb.float(), b_ir.float()).to(b_rgb.dtype)
-        fused = gated_fusion(g, b_rgb, b_ir)
-    else:  # dms: the selected stream's own opinion, vacuous when no stream detected
-        belief = torch.stack([opinions[m].belief for m in modalities], dim=1)[rows, pick]
-        uncertainty = torch.stack([opinions[m].uncertainty for m in modalities], dim=1)[rows, pick]
-        fused = Opinion(
-            torch.where(any_detected[:, None], belief, 0.0), torch.where(any_detected, uncertainty, 1.0)
-        )
+    fused = fused_opinion(method, opinions, modalities, source, lam=lam, gate=gate)
     belief, uncertainty = fused.belief, fused.uncertainty
-    signal = uncertainty if method in UNCERTAINTY_GATED else 1.0 - belief[:, 0]
-    score = -chosen_sigma2 if method == "dms" else fused.projected()[:, 0]
-    emitted = any_detected & (belief[:, 0] > belief[:, 1]) & (signal < theta)
+    score = ranking_score(method, fused, chosen_sigma2)
+    emitted = any_detected & (belief[:, 0] > belief[:, 1]) & (gate_signal(method, fused) < theta)
     return FusedFrames(modalities, belief, uncertainty, source, box, score, emitted)
 
 

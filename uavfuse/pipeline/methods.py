@@ -17,7 +17,7 @@ moves (1 − o)·b_uav into background belief on each stream's detected frames b
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,19 +71,26 @@ class MethodOutput:
         return self.has_box & self.says_uav & (self.gate_signal < theta)
 
 
-def stream_opinions(paired: PairedFrames, encoding: str) -> dict[str, Opinion]:
-    """Each stream's frame opinion (float64 tensors) under ``encoding``."""
+def encode(opinion: Opinion, objectness: torch.Tensor, detected: torch.Tensor, encoding: str) -> Opinion:
+    """A stream's frame opinion under ``encoding`` (``vacuous``: as recorded; ``objectness``: see module)."""
     if encoding not in ENCODINGS:
         raise ConfigError(f"unknown opinion encoding {encoding!r}; expected one of {ENCODINGS}")
-    opinions = {}
-    for modality, s in paired.streams.items():
-        opinion = Opinion(torch.from_numpy(s.belief), torch.from_numpy(s.uncertainty))
-        if encoding == "objectness":
-            detected = torch.from_numpy(s.detected)
-            objectness = torch.from_numpy(np.where(s.detected, s.objectness, 1.0))
-            opinion = objectness_encoding(opinion, objectness, detected)
-        opinions[modality] = opinion
-    return opinions
+    if encoding == "vacuous":
+        return opinion
+    return objectness_encoding(opinion, torch.where(detected, objectness, 1.0), detected)
+
+
+def stream_opinions(paired: PairedFrames, encoding: str) -> dict[str, Opinion]:
+    """Each stream's frame opinion (float64 tensors) under ``encoding``."""
+    return {
+        m: encode(
+            Opinion(torch.from_numpy(s.belief), torch.from_numpy(s.uncertainty)),
+            torch.from_numpy(s.objectness),
+            torch.from_numpy(s.detected),
+            encoding,
+        )
+        for m, s in paired.streams.items()
+    }
 
 
 def select_modality(paired: PairedFrames, modalities: tuple[str, ...]) -> np.ndarray:
@@ -103,6 +110,56 @@ def _gather(paired: PairedFrames, modalities: tuple[str, ...], source: np.ndarra
     return np.where(mask, fill, picked)
 
 
+def fused_opinion(
+    method: str,
+    opinions: Mapping[str, Opinion],
+    modalities: tuple[str, ...],
+    source: torch.Tensor,
+    *,
+    lam: float = 1.0,
+    gate: GateFn | None = None,
+) -> Opinion:
+    """The method's opinion per frame from the streams' ``opinions`` (batch [N]); ``source`` int64[N]
+    indexes ``modalities`` (−1: no stream detected) and serves ``dms``. Shared by the evaluation (records)
+    and the streaming path (``uavfuse.pipeline.bench``), so both make the same decisions."""
+    if method in STREAM_METHODS:
+        return opinions[modalities[0]]
+    if method in BELIEF_FUSION:
+        return fuse(method, [opinions[m] for m in modalities], lam=lam)
+    if method == "gated":
+        if gate is None:
+            raise ConfigError("method 'gated' needs the trained gate (the gate stage's artifact)")
+        b_rgb, b_ir = opinions["visible"].belief, opinions["infrared"].belief
+        with torch.no_grad():
+            g = gate(b_rgb.float(), b_ir.float()).to(b_rgb.dtype)
+        return gated_fusion(g, b_rgb, b_ir)
+    rows = torch.arange(len(source), device=source.device)
+    pick = source.clamp_min(0)
+    belief = torch.stack([opinions[m].belief for m in modalities], dim=1)[rows, pick]
+    uncertainty = torch.stack([opinions[m].uncertainty for m in modalities], dim=1)[rows, pick]
+    none = source < 0
+    return Opinion(torch.where(none[:, None], 0.0, belief), torch.where(none, 1.0, uncertainty))
+
+
+def gate_signal(method: str, opinion: Opinion) -> torch.Tensor:
+    """What the output gate compares with θ_cls: u, or 1 − b(uav) for ``naive`` and ``gated``."""
+    return opinion.uncertainty if method in UNCERTAINTY_GATED else 1.0 - opinion.belief[..., 0]
+
+
+def ranking_score(method: str, opinion: Opinion, sigma2: torch.Tensor) -> torch.Tensor:
+    """AP's ranking score: P(uav) = b(uav) + u / 2, or −σ̂² of the selected box for ``dms``."""
+    return -sigma2 if method == "dms" else opinion.projected()[..., 0]
+
+
+def method_modalities(method: str, available) -> tuple[str, ...]:
+    """The streams a method reads, in fusion order (:data:`FUSION_ORDER` first, then any others)."""
+    if method in STREAM_METHODS:
+        return (STREAM_METHODS[method],)
+    return tuple(m for m in FUSION_ORDER if m in available) + tuple(
+        m for m in available if m not in FUSION_ORDER
+    )
+
+
 def apply_method(
     method: str,
     paired: PairedFrames,
@@ -115,50 +172,17 @@ def apply_method(
     if method not in METHODS:
         raise ConfigError(f"unknown method {method!r}; expected one of {METHODS}")
     opinions = stream_opinions(paired, encoding)
-    if method in STREAM_METHODS:
-        modalities: tuple[str, ...] = (STREAM_METHODS[method],)
-        source = np.where(paired.stream(modalities[0]).detected, 0, -1).astype(np.int64)
-    else:
-        modalities = tuple(m for m in FUSION_ORDER if m in paired.streams) + tuple(
-            m for m in paired.streams if m not in FUSION_ORDER
-        )
-        source = select_modality(paired, modalities)
-
-    if method in STREAM_METHODS:
-        fused = opinions[modalities[0]]
-    elif method in BELIEF_FUSION:
-        fused = fuse(method, [opinions[m] for m in modalities], lam=lam)
-    elif method == "gated":
-        if gate is None:
-            raise ConfigError("method 'gated' needs the trained gate (the gate stage's artifact)")
-        b_rgb, b_ir = opinions["visible"].belief, opinions["infrared"].belief
-        with torch.no_grad():
-            g = gate(b_rgb.float(), b_ir.float()).double()
-        fused = gated_fusion(g, b_rgb, b_ir)
-    else:  # dms: the selected stream's own opinion
-        stacked_b = torch.stack([opinions[m].belief for m in modalities], dim=1)
-        stacked_u = torch.stack([opinions[m].uncertainty for m in modalities], dim=1)
-        pick = torch.from_numpy(np.maximum(source, 0))
-        rows = torch.arange(len(pick))
-        belief, uncertainty = stacked_b[rows, pick], stacked_u[rows, pick]
-        vacuous = torch.from_numpy(source < 0)
-        fused = Opinion(
-            torch.where(vacuous[:, None], 0.0, belief).double(),
-            torch.where(vacuous, 1.0, uncertainty).double(),
-        )
-
-    belief = fused.belief.numpy()
-    uncertainty = fused.uncertainty.numpy()
+    modalities = method_modalities(method, tuple(paired.streams))
+    source = select_modality(paired, modalities)
+    fused = fused_opinion(method, opinions, modalities, torch.from_numpy(source), lam=lam, gate=gate)
     sigma2 = _gather(paired, modalities, source, "sigma2")
-    gate_signal = uncertainty if method in UNCERTAINTY_GATED else 1.0 - belief[:, 0]
-    score = -sigma2 if method == "dms" else fused.projected()[:, 0].numpy()
     return MethodOutput(
         method=method,
         modalities=modalities,
-        belief=belief,
-        uncertainty=uncertainty,
-        gate_signal=gate_signal,
-        score=score,
+        belief=fused.belief.numpy(),
+        uncertainty=fused.uncertainty.numpy(),
+        gate_signal=gate_signal(method, fused).numpy(),
+        score=ranking_score(method, fused, torch.from_numpy(sigma2)).numpy(),
         source=source,
         box=_gather(paired, modalities, source, "box"),
         sigma2=sigma2,
