@@ -5,7 +5,6 @@ import pytest
 from uavfuse.errors import DatasetError
 from uavfuse.pipeline.records import ATTRIBUTES, COLUMNS, RECORDS_FILE, read_records, write_records
 
-
 nan, inf = np.nan, np.inf
 
 

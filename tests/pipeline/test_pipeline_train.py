@@ -1,0 +1,271 @@
+"""Stage driver: one end-to-end smoke run of every stage on the tiny synthetic split (conf/synth/tiny),
+then artifact reuse, key changes and resume after a kill on top of it.
+
+``write_tiny_split`` (used by the inference tests) writes a hand-made split in the Anti-UAV layout
+(extracted-frames variant) with known labels: a bright square drone of varying size on a noisy dark
+background, absent on every fifth frame; IR 64x48 and RGB 80x60 pixels (so the letterbox inverse is
+exercised), both streams at a 64x64 network input.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import cv2
+import mlflow
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from lightning.pytorch.callbacks import Callback
+from omegaconf import OmegaConf, open_dict
+
+from uavfuse.data import AntiUAVDataset, write_attributes_sidecar
+from uavfuse.data.synth.config import as_synth_config
+from uavfuse.data.synth.writer import generate_dataset
+from uavfuse.errors import ConfigError
+from uavfuse.pipeline.artifacts import ArtifactStore
+from uavfuse.pipeline.infer import infer_stream
+from uavfuse.pipeline.records import read_records
+from uavfuse.pipeline.train import WEIGHTS_FILE, load_gate, load_stage_model, train_gate, train_stream
+
+CONF = Path(__file__).resolve().parents[2] / "conf"
+SIZES = {"infrared": (64, 48), "visible": (80, 60)}  # (W, H)
+SPLITS = {"train": {"seq_a": 16, "seq_b": 16}, "val": {"seq_c": 8}, "test": {"seq_d": 8}}
+
+
+def label_of(t: int, size: tuple[int, int], offset: int) -> tuple[bool, list[float]]:
+    width, height = size
+    if t % 5 == 4:
+        return False, []
+    w, h = 5 + (t + offset) % 7, 4 + (2 * t + offset) % 6
+    x = 3 + (7 * t + offset) % (width - w - 6)
+    y = 2 + (5 * t + offset) % (height - h - 4)
+    return True, [float(x), float(y), float(w), float(h)]
+
+
+def write_tiny_split(root: Path) -> Path:
+    """Write the tiny dataset (module docs) with an attribute sidecar for the train sequences."""
+    rng = np.random.default_rng(0)
+    for split, lengths in SPLITS.items():
+        for offset, (name, n) in enumerate(lengths.items()):
+            for modality, size in SIZES.items():
+                folder = root / split / name / modality
+                folder.mkdir(parents=True)
+                labels = [label_of(t, size, offset) for t in range(n)]
+                for t, (exist, rect) in enumerate(labels):
+                    img = rng.integers(0, 60, size=(size[1], size[0], 3), dtype=np.uint8)
+                    if exist:
+                        x, y, w, h = (int(v) for v in rect)
+                        img[y : y + h, x : x + w] = 230
+                    cv2.imwrite(str(folder / f"{t + 1:06d}.jpg"), img)
+                payload = {"exist": [int(e) for e, _ in labels], "gt_rect": [r for _, r in labels]}
+                (folder.parent / f"{modality}.json").write_text(json.dumps(payload))
+    flags = {"TC": 1, "FM": 0, "SV": 1, "LI": 0, "LR": 1, "OV": 0, "OC": 0, "TC_tier": "mid"}
+    write_attributes_sidecar(
+        root / "attributes.csv", {"seq_a": flags, "seq_b": {**flags, "TC": 0, "TC_tier": None}}
+    )
+    return root
+
+
+def smoke_config(root: Path, tmp: Path):
+    """The group presets composed from conf/ (train=smoke, model=tiny at width 0.125, trainer=cpu,
+    logger=mlflow) plus a data group for the tiny synthetic split (64x96 input, as experiments/smoke)."""
+    overrides = [
+        "+train=smoke",
+        "+model=tiny",
+        "+trainer=cpu",
+        "+logger=mlflow",
+        "model.width_multiple=0.125",
+        "model.anchors_per_level=2",  # the tiny split has only 5 distinct box sizes
+    ]
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose(overrides=overrides)
+    with open_dict(cfg):
+        cfg.data = {
+            "root": str(root),
+            "img_size": [64, 96],
+            "num_workers": 0,
+            "cache_dir": str(tmp / "cache"),
+        }
+        cfg.logger.tracking_uri = f"sqlite:///{tmp / 'mlflow.db'}"
+        cfg.trainer.progress_bar = False
+        cfg.trainer.log_every_n_steps = 1
+    return cfg
+
+
+class CountFits(Callback):
+    """Global step and EMA update count at the start of every fit."""
+
+    def __init__(self) -> None:
+        self.starts: list[int] = []
+        self.ema_updates: list[int] = []
+
+    def on_train_start(self, trainer, pl_module) -> None:
+        self.starts.append(trainer.global_step)
+        self.ema_updates.append(pl_module.ema.updates)
+
+
+class SimulatedKill(RuntimeError):
+    pass
+
+
+class KillAt(Callback):
+    """Raise once ``stage`` reaches optimizer step ``step`` (a simulated kill; not KeyboardInterrupt,
+    which Lightning turns into a graceful shutdown and process exit)."""
+
+    def __init__(self, stage: str, step: int) -> None:
+        self.stage, self.step = stage, step
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if pl_module.stage == self.stage and trainer.global_step == self.step:
+            raise SimulatedKill(f"killed at step {self.step}")
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("synth") / "tiny"
+    generate_dataset(as_synth_config(OmegaConf.load(CONF / "synth" / "tiny.yaml")), root, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory, synth_root):
+    """Train every stage of both streams, write train/test records and train the gate (timed)."""
+    tmp = tmp_path_factory.mktemp("smoke")
+    cfg = smoke_config(synth_root, tmp)
+    store = ArtifactStore(tmp / "artifacts")
+    started = time.perf_counter()
+    streams = {m: train_stream(cfg, m, 0, store) for m in ("infrared", "visible")}
+    records = {m: infer_stream(cfg, m, "train", streams[m]["evidential"], store) for m in streams}
+    test_records = infer_stream(cfg, "infrared", "test", streams["infrared"]["evidential"], store)
+    gate = train_gate(cfg, 0, records, store)
+    seconds = time.perf_counter() - started
+    return {
+        "cfg": cfg,
+        "store": store,
+        "streams": streams,
+        "records": records,
+        "test": test_records,
+        "gate": gate,
+        "seconds": seconds,
+        "tmp": tmp,
+    }
+
+
+@pytest.mark.slow
+def test_smoke_trains_every_stage_and_writes_records(smoke):
+    streams = smoke["streams"]
+    for stages in streams.values():
+        assert list(stages) == ["baseline", "gaussian", "evidential"]
+        for stage, art in stages.items():
+            result = art.meta["result"]
+            assert (
+                result["global_step"]
+                == result["total_steps"]
+                == {"baseline": 8, "gaussian": 6, "evidential": 4}[stage]
+            )
+            assert 0.0 <= result["val_ap50"] <= 1.0 and result["train_images_per_s"] > 0
+            assert not list(art.path.glob("*.ckpt"))  # only the weights are kept
+            state = torch.load(art.path / WEIGHTS_FILE, weights_only=True)
+            model = load_stage_model(art)
+            assert set(state) == set(model.state_dict())
+        assert stages["baseline"].meta["result"]["model"]["anchors"] != stages["baseline"].meta["upstream"]
+        assert stages["gaussian"].meta["upstream"] == {"baseline": stages["baseline"].key}
+        assert stages["evidential"].meta["upstream"] == {"gaussian": stages["gaussian"].key}
+    assert streams["infrared"]["baseline"].key != streams["visible"]["baseline"].key
+    train = AntiUAVDataset(smoke["cfg"].data.root, "train")
+    train_ir = read_records(smoke["records"]["infrared"].path)
+    assert len(train_ir) == sum(seq.num_frames for seq in train)
+    assert train_ir["sequence"].unique().tolist() == list(train.names)
+    attrs = train[0].attributes
+    first = train_ir[train_ir["sequence"] == train.names[0]].iloc[0]
+    assert [first[flag] for flag in ("TC", "FM", "SV", "LI", "LR", "OV", "OC")] == [
+        attrs[flag] for flag in ("TC", "FM", "SV", "LI", "LR", "OV", "OC")
+    ]
+    test_ir = read_records(smoke["test"].path)
+    assert len(test_ir) == sum(seq.num_frames for seq in AntiUAVDataset(smoke["cfg"].data.root, "test"))
+    n_train = len(train_ir)
+    gate = load_gate(smoke["gate"])
+    assert (
+        smoke["gate"].meta["result"]["frames"] == n_train and sum(p.numel() for p in gate.parameters()) == 97
+    )
+    # every stage is one MLflow run with the tags the report reads
+    runs = mlflow.MlflowClient(smoke["cfg"].logger.tracking_uri).search_runs(
+        [
+            mlflow.MlflowClient(smoke["cfg"].logger.tracking_uri)
+            .get_experiment_by_name("uavfuse")
+            .experiment_id
+        ]
+    )
+    tags = {
+        (r.data.tags["modality"] if "modality" in r.data.tags else "-", r.data.tags["stage"]) for r in runs
+    }
+    assert tags == {(m, s) for m in streams for s in ("baseline", "gaussian", "evidential")} | {("-", "gate")}
+    print(f"\nsmoke run (2 streams x 3 stages + 3 record sets + gate): {smoke['seconds']:.1f} s")
+
+
+def test_second_call_reuses_artifacts(smoke):
+    counter = CountFits()
+    again = train_stream(smoke["cfg"], "infrared", 0, smoke["store"], callbacks=[counter])
+    assert counter.starts == []
+    assert {s: a.key for s, a in again.items()} == {s: a.key for s, a in smoke["streams"]["infrared"].items()}
+    assert train_gate(smoke["cfg"], 0, smoke["records"], smoke["store"]).key == smoke["gate"].key
+
+
+def test_evidential_stage_changes_only_the_evidence_head(smoke):
+    stages = smoke["streams"]["visible"]
+    gaussian = torch.load(stages["gaussian"].path / WEIGHTS_FILE, weights_only=True)
+    evidential = torch.load(stages["evidential"].path / WEIGHTS_FILE, weights_only=True)
+    extra = sorted(set(evidential) - set(gaussian))
+    assert extra and all(k.startswith("model.24.evi.") for k in extra)
+    changed = [k for k in gaussian if not torch.equal(gaussian[k], evidential[k])]
+    assert changed == []
+
+
+def test_key_changes_with_stage_settings(smoke):
+    cfg = smoke["cfg"].copy()
+    cfg.train.evidential.optim.lr0 = 5e-4
+    counter = CountFits()
+    out = train_stream(cfg, "infrared", 0, smoke["store"], callbacks=[counter])
+    assert counter.starts == [0]  # only the evidential stage trains again
+    assert out["gaussian"].key == smoke["streams"]["infrared"]["gaussian"].key
+    assert out["evidential"].key != smoke["streams"]["infrared"]["evidential"].key
+
+
+def test_resume_after_kill_continues_global_step(smoke):
+    cfg = smoke["cfg"].copy()
+    cfg.trainer.checkpoint_every_n_steps = 2  # not part of any key: baseline and gaussian are reused
+    cfg.train.evidential.optim.lr0 = 7e-4
+    with pytest.raises(SimulatedKill):
+        train_stream(cfg, "infrared", 0, smoke["store"], callbacks=[KillAt("evidential", 3)])
+    partial = next((smoke["store"].root / "evidential").glob("*.partial"))
+    assert torch.load(partial / "last.ckpt", weights_only=True)["global_step"] == 2
+    run_id = (partial / "mlflow_run_id.txt").read_text()
+    counter = CountFits()
+    out = train_stream(cfg, "infrared", 0, smoke["store"], callbacks=[counter])
+    assert counter.starts == [2] and counter.ema_updates == [2]  # resumed at step 2 with its EMA state
+    result = out["evidential"].meta["result"]
+    assert result["global_step"] == 4 and result["mlflow_run_id"] == run_id
+    assert not partial.exists() and out["gaussian"].key == smoke["streams"]["infrared"]["gaussian"].key
+    client = mlflow.MlflowClient(cfg.logger.tracking_uri)
+    kl = {m.step: m.value for m in client.get_metric_history(run_id, "train/kl_weight")}
+    per_epoch = out["evidential"].meta["result"]["steps_per_epoch"]  # 24 train frames / batch 8 = 3
+    assert per_epoch == 3
+    assert kl == pytest.approx({step: min(1.0, step / per_epoch) for step in range(4)})
+
+
+def test_config_errors(smoke, tmp_path):
+    bad = OmegaConf.to_container(smoke["cfg"])
+    bad["train"]["baseline"]["bogus"] = 1
+    with pytest.raises(ConfigError, match="train"):
+        train_stream(bad, "infrared", 0, ArtifactStore(tmp_path))
+    bad = OmegaConf.to_container(smoke["cfg"])
+    bad["train"]["precision"] = "fp8"
+    with pytest.raises(ConfigError, match="precision"):
+        train_stream(bad, "infrared", 0, ArtifactStore(tmp_path))
+    records = dict(smoke["records"], visible=smoke["test"])
+    with pytest.raises(ConfigError, match="train split"):
+        train_gate(smoke["cfg"], 0, records, ArtifactStore(tmp_path))
