@@ -70,7 +70,7 @@ def test_help_lists_the_commands(monkeypatch, capsys, args):
     assert "usage: uavfuse" in out and "data synth" in out
 
 
-@pytest.mark.parametrize("args", [["train"], ["data"], ["data", "synthesize"]])
+@pytest.mark.parametrize("args", [["fit"], ["data"], ["data", "synthesize"]])
 def test_unknown_command_prints_the_commands_and_exits_2(monkeypatch, capsys, args):
     with pytest.raises(SystemExit) as exc:
         run_cli(monkeypatch, *args)
@@ -84,6 +84,7 @@ def test_command_table_matches_the_longest_prefix(monkeypatch):
     monkeypatch.setattr(cli, "COMMANDS", (*cli.COMMANDS, longer))
     assert cli.find_command(["data", "synth", "more", "k=v"]) is longer
     assert cli.find_command(["data", "synth", "k=v"]).config_name == "data_synth"
-    assert cli.find_command(["report"]) is None
+    assert cli.find_command(["reports"]) is None
+    assert cli.find_command(["report", "study=x"]).target == "uavfuse.pipeline.app:report"
     assert (CONF / f"{cli.find_command(['data', 'synth']).config_name}.yaml").is_file()
     assert cli.CONF_DIR == CONF
