@@ -16,6 +16,7 @@ defaults:
 study: default          # the MLflow experiment and reports/<study>/ folder; each experiment file names itself
 seeds: [0, 1, 2]
 modalities: [infrared, visible]
+stream_workers: 1         # processes training (seed, modality) streams side by side, cores split between them
 img_size:                 # network input [H, W] per modality; null = the study's (IR 512x640, RGB 640x640)
   infrared: null
   visible: null

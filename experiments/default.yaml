@@ -9,6 +9,7 @@ defaults:
 
 study: default
 seeds: [0, 1, 2]
+stream_workers: 2        # two single-threaded streams at a time: ~1.4x the throughput of one on 2 cores
 img_size:                 # the synthetic cameras' native sizes, padded to multiples of 32
   infrared: [256, 320]
   visible: [224, 384]

@@ -9,6 +9,7 @@ defaults:
 
 study: smoke
 seeds: [0, 1]
+stream_workers: 2        # exercises the main job's parallel stream builder
 img_size:
   infrared: [64, 96]
   visible: [64, 96]

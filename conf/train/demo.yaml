@@ -1,40 +1,43 @@
 # CPU demo recipe (DESIGN.md §8), deltas on `paper`; pair with model=tiny and 128-px training crops
 # (data.train_crop: 128) on full-frame validation. Short schedules: warm-up in steps (100), LR decay
 # tied to each stage's step budget, EMA tau a fraction of the budget, batch 16 without accumulation,
-# bf16 autocast on the CPU. Budgets are optimizer steps (~9 steps/s on a 2-core CPU for YOLOv5n at 128 px).
+# validation once at the end of each stage. Budgets are optimizer steps, sized so the main job (3 seeds
+# x 2 streams, two single-threaded streams at a time) fits 30 minutes on a 2-core CPU: about 2 steps/s
+# per stream for YOLOv5n-P34 at 128 px, fp32 channels-last (this CPU has no bf16 units, and bf16
+# autocast measured 1.4x slower than fp32 here).
 defaults:
   - paper
   - _self_
 
-precision: bf16-mixed
+precision: 32-true
 
 baseline:
   epochs: null
-  max_steps: 2000
+  max_steps: 600
   batch_size: 16
   accumulate: 1
   optim:
     warmup_epochs: 0.0
     warmup_min_steps: 100
-  ema_tau: 500.0
-  val_every_steps: 500
+  ema_tau: 150.0
+  val_every_steps: 600
 
 gaussian:
   head_epochs: null
-  head_max_steps: 100
+  head_max_steps: 50          # only the variance head trains: a forward and a head-only backward
   epochs: null
-  max_steps: 400
+  max_steps: 100
   batch_size: 16
-  ema_tau: 100.0
-  val_every_steps: 250
+  ema_tau: 40.0
+  val_every_steps: 150
 
 evidential:
   epochs: null
-  max_steps: 400
+  max_steps: 150              # only the evidence head trains
   batch_size: 16
-  kl_anneal_epochs: 2         # epoch = step / steps_per_epoch (fractional)
-  ema_tau: 100.0
-  val_every_steps: 200
+  kl_anneal_epochs: 1         # epoch = step / steps_per_epoch (fractional); ~97 steps per epoch here
+  ema_tau: 40.0
+  val_every_steps: 150
 
 gate:
   epochs: 20

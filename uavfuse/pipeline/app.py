@@ -20,6 +20,7 @@ from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.pipeline.artifacts import ArtifactStore
 from uavfuse.pipeline.study import (
     Tracking,
+    build_streams,
     eval_config,
     eval_jobs,
     open_tracking,
@@ -141,6 +142,7 @@ def train(cfg: DictConfig) -> None:
     ensure_dataset(cfg)
     store = ArtifactStore(cfg.paths.artifacts)
     open_tracking(cfg, parent=False)
+    build_streams(cfg, store)
     for seed in cfg.seeds:
         art = train_seed(cfg, int(seed), store)
         print(f"seed {seed}: gate {art.gate.path}")
@@ -151,6 +153,7 @@ def infer(cfg: DictConfig) -> None:
     ensure_dataset(cfg)
     store = ArtifactStore(cfg.paths.artifacts)
     open_tracking(cfg, parent=False)
+    build_streams(cfg, store)
     for seed in cfg.seeds:
         art = train_seed(cfg, int(seed), store, need_gate=False)
         for split, streams in art.records.items():

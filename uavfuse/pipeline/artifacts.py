@@ -56,6 +56,10 @@ def artifact_key(stage: str, config: Mapping[str, Any], upstream: Mapping[str, s
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
+class MissingArtifactError(ConfigError):
+    """A read-only store was asked for an artifact that has not been built."""
+
+
 @dataclass(frozen=True)
 class Artifact:
     """A finished artifact folder and its metadata."""
@@ -112,7 +116,7 @@ class ArtifactStore:
         if self.read_only:
             found = self.find(stage, key)
             if found is None:
-                raise ConfigError(
+                raise MissingArtifactError(
                     f"artifact {stage}/{key} is not in {self.root} and this store is read-only "
                     "(an evaluation job never trains): run the train phase first (make sweep does)"
                 )

@@ -82,7 +82,7 @@ def predict_split(
     device: torch.device,
 ) -> pd.DataFrame:
     """Records (schema of :mod:`uavfuse.pipeline.records`, not yet validated) of every streamed frame."""
-    model = model.to(device).eval()
+    model = model.to(device, memory_format=torch.channels_last).eval()
     total = sum(int(sampled_frames(seq.num_frames, frame_stride).size) for seq in dataset)
     columns: dict[str, list[np.ndarray]] = {}
     sequences: list[str] = []

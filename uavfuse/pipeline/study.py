@@ -6,16 +6,21 @@ of one parent run per invocation; a job whose identity (experiment, tags, input 
 has a FINISHED run is skipped, so the aggregation never counts a configuration twice.
 
 Config (the top-level Hydra config, ``conf/config.yaml``): ``study`` (its name), ``seeds``, ``modalities``,
-``img_size`` (per modality, [H, W] or null for the study's default), ``dataset`` (generate the
-synthetic set when the root is missing), ``eval`` (:class:`EvalConfig`), ``bench``, ``paths``, and the
-training groups ``data``, ``model``, ``train``, ``trainer``, ``logger`` of ``uavfuse.pipeline.train``.
+``img_size`` (per modality, [H, W] or null for the study's default), ``stream_workers`` (processes that
+train the (seed, modality) streams side by side, the CPU's cores split between them), ``dataset``
+(generate the synthetic set when the root is missing), ``eval`` (:class:`EvalConfig`), ``bench``,
+``paths``, and the training groups ``data``, ``model``, ``train``, ``trainer``, ``logger`` of
+``uavfuse.pipeline.train``.
 """
 
 from __future__ import annotations
 
 import itertools
 import logging
+import multiprocessing
+import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,7 +28,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.errors import ConfigError
-from uavfuse.pipeline.artifacts import Artifact, ArtifactStore
+from uavfuse.pipeline.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.pipeline.evaluate import evaluate_method
 from uavfuse.pipeline.infer import infer_stream
 from uavfuse.pipeline.methods import ENCODINGS, METHODS
@@ -117,14 +122,62 @@ class SeedArtifacts:
         return keys
 
 
+def build_stream(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> dict[str, Artifact]:
+    """One stream's stages, then its records on every split (reused if present): {split: records}."""
+    scfg = stream_cfg(cfg, modality)
+    stages = train_stream(scfg, modality, seed, store)
+    weights = stages["evidential"]
+    return {split: infer_stream(scfg, modality, split, weights, store) for split in RECORD_SPLITS}
+
+
+def stream_is_built(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> bool:
+    """Whether every artifact of :func:`build_stream` exists (checked without building anything)."""
+    try:
+        build_stream(cfg, modality, seed, ArtifactStore(store.root, read_only=True))
+    except MissingArtifactError:
+        return False
+    return True
+
+
+def _build_stream_process(cfg: dict, modality: str, seed: int, store_root: str, threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+    build_stream(OmegaConf.create(cfg), modality, seed, ArtifactStore(store_root))
+
+
+def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
+    """Build every (seed, modality) stream of ``cfg`` in ``cfg.stream_workers`` spawned processes, each
+    with an equal share of this process's cores as torch threads (small convolutions scale poorly over
+    threads, so on a 2-core CPU two single-threaded streams train about 1.4× faster than one after the
+    other). A no-op for one worker or when everything is built: :func:`train_seed` then builds (or
+    reuses) the streams in process. The artifact store's locks keep concurrent builders apart."""
+    workers = int(cfg.get("stream_workers") or 1)
+    if workers < 1:
+        raise ConfigError(f"stream_workers must be >= 1, got {workers}")
+    if workers == 1 or store.read_only:
+        return
+    tasks = [(m, int(seed)) for seed in cfg.seeds for m in cfg.modalities]
+    tasks = [(m, seed) for m, seed in tasks if not stream_is_built(cfg, m, seed, store)]
+    workers = min(workers, len(tasks))
+    if workers <= 1:
+        return
+    threads = max(1, len(os.sched_getaffinity(0)) // workers)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(workers, mp_context=context) as pool:
+        root = str(store.root)
+        futures = [pool.submit(_build_stream_process, resolved, m, seed, root, threads) for m, seed in tasks]
+        for future in futures:
+            future.result()
+
+
 def train_seed(cfg: DictConfig, seed: int, store: ArtifactStore, *, need_gate: bool = True) -> SeedArtifacts:
     """Both streams' stages and records on every split, then the gate, for ``seed`` (reused if present)."""
     records: dict[str, dict[str, Artifact]] = {s: {} for s in RECORD_SPLITS}
     for modality in cfg.modalities:
-        scfg = stream_cfg(cfg, modality)
-        stages = train_stream(scfg, modality, seed, store)
-        for split in RECORD_SPLITS:
-            records[split][modality] = infer_stream(scfg, modality, split, stages["evidential"], store)
+        for split, artifact in build_stream(cfg, modality, seed, store).items():
+            records[split][modality] = artifact
     gate = train_gate(cfg, seed, records["train"], store) if need_gate else None
     return SeedArtifacts(records, gate)
 
@@ -197,6 +250,7 @@ def run_study(cfg: DictConfig, store: ArtifactStore, tracking: Tracking) -> Trac
     of ``tracking``'s parent run."""
     ev = eval_config(cfg)
     jobs = eval_jobs(cfg.seeds, ev)
+    build_streams(cfg, store)
     for seed in cfg.seeds:
         seed_artifacts = train_seed(cfg, int(seed), store, need_gate="gated" in ev.methods)
         splits = paired_splits(seed_artifacts)
