@@ -1,6 +1,6 @@
 # @package _global_
 # The CPU demo and the main job (`make run`): the synthetic default dataset, the tiny-target recipe of
-# DESIGN.md §8 (YOLOv5n widths, P3/P4 heads, k-means anchors, 128-px crops, bf16, short schedules),
+# DESIGN.md §8 (YOLOv5n widths, P3/P4 heads, k-means anchors, 96-px crops, fp32 channels-last, short schedules),
 # three seeds, every method. Deltas only; the base is conf/config.yaml (the study's settings).
 defaults:
   - override /model: tiny
@@ -14,4 +14,4 @@ img_size:                 # the synthetic cameras' native sizes, padded to multi
   infrared: [256, 320]
   visible: [224, 384]
 data:
-  train_crop: 128
+  train_crop: 96           # random crops around / away from the target; validation on full frames

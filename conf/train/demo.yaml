@@ -1,5 +1,5 @@
-# CPU demo recipe (DESIGN.md §8), deltas on `paper`; pair with model=tiny and 128-px training crops
-# (data.train_crop: 128) on full-frame validation. Short schedules: warm-up in steps (100), LR decay
+# CPU demo recipe (DESIGN.md §8), deltas on `paper`; pair with model=tiny and 96-px training crops
+# (data.train_crop: 96) on full-frame validation. Short schedules: warm-up in steps (100), LR decay
 # tied to each stage's step budget, EMA tau a fraction of the budget, batch 16 without accumulation,
 # validation once at the end of each stage. Budgets are optimizer steps, sized so the main job (3 seeds
 # x 2 streams, two single-threaded streams at a time) fits 30 minutes on a 2-core CPU: about 2 steps/s

@@ -29,7 +29,6 @@ pixels.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from collections.abc import Mapping, Sequence
@@ -50,6 +49,7 @@ from uavfuse.errors import ConfigError
 from uavfuse.evidential import GateMLP
 from uavfuse.pipeline.artifacts import Artifact, ArtifactStore, artifact_key
 from uavfuse.pipeline.records import read_records
+from uavfuse.pipeline.tracking import default_tracking_uri, log_params
 from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
 from uavfuse.stages.evidential import EvidentialConfig, EvidentialStage
 from uavfuse.stages.gate import (
@@ -167,10 +167,6 @@ def parse_settings(cfg: DictConfig | Mapping[str, Any]) -> Settings:
     )
 
 
-def default_tracking_uri() -> str:
-    return f"sqlite:///{Path.cwd() / 'mlflow.db'}"
-
-
 def stream_data(settings: Settings, modality: str, seed: int, batch_size: int) -> StreamDataConfig:
     """The data config of one stream and stage: ``modality``, ``seed`` and ``batch_size`` set."""
     return dataclasses.replace(settings.data, modality=modality, seed=seed, batch_size=batch_size)
@@ -269,15 +265,6 @@ class _Throughput(Callback):
         return self.images / self.seconds if self.seconds > 0 else float("nan")
 
 
-def _flatten(prefix: str, value: Any) -> dict[str, Any]:
-    if isinstance(value, Mapping):
-        out: dict[str, Any] = {}
-        for k, v in value.items():
-            out.update(_flatten(f"{prefix}.{k}" if prefix else str(k), v))
-        return out
-    return {prefix: json.dumps(value) if isinstance(value, list | tuple) else value}
-
-
 def _logger(
     settings: Settings, workdir: Path, run_name: str, tags: Mapping[str, Any], params: Mapping[str, Any]
 ) -> MLFlowLogger | None:
@@ -286,16 +273,17 @@ def _logger(
         return None
     run_file = workdir / RUN_ID_FILE
     run_id = run_file.read_text().strip() if run_file.is_file() else None
+    tracking_uri = settings.logger.tracking_uri or default_tracking_uri()
     logger = MLFlowLogger(
         experiment_name=settings.logger.experiment_name,
-        tracking_uri=settings.logger.tracking_uri or default_tracking_uri(),
+        tracking_uri=tracking_uri,
         run_name=run_name,
         tags={**settings.logger.tags, **{k: str(v) for k, v in tags.items()}},
         run_id=run_id,
     )
     if run_id is None:
         run_file.write_text(logger.run_id)
-        logger.log_hyperparams(_flatten("", params))
+        log_params(tracking_uri, logger.run_id, params)
     return logger
 
 

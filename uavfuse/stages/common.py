@@ -63,6 +63,23 @@ class OptimConfig:
             raise ConfigError("warmup_epochs and warmup_min_steps must be >= 0")
 
 
+def adamw_cosine(lr0: float) -> OptimConfig:
+    """AdamW (beta1 0.9, weight decay 1e-4) cosine-annealed to 1 % without warm-up: the fine-tuning
+    recipe of the Gaussian and evidential stages (DESIGN.md §3)."""
+    return OptimConfig(
+        optimizer="adamw",
+        lr0=lr0,
+        lrf=0.01,
+        momentum=0.9,
+        weight_decay=1e-4,
+        decay="cosine",
+        warmup_epochs=0.0,
+        warmup_min_steps=0,
+        warmup_bias_lr=None,
+        warmup_momentum=None,
+    )
+
+
 def resolve_steps(epochs: float | None, max_steps: int | None, steps_per_epoch: int, what: str) -> int:
     """Optimizer-step budget: ``max_steps`` when given, else ``round(epochs * steps_per_epoch)``."""
     if steps_per_epoch < 1:

@@ -20,22 +20,7 @@ from torch import Tensor
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import kl_annealing_weight
 from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
-from uavfuse.stages.common import OptimConfig, param_groups
-
-
-def _evidential_optim() -> OptimConfig:
-    return OptimConfig(
-        optimizer="adamw",
-        lr0=1e-3,
-        lrf=0.01,
-        momentum=0.9,
-        weight_decay=1e-4,
-        decay="cosine",
-        warmup_epochs=0.0,
-        warmup_min_steps=0,
-        warmup_bias_lr=None,
-        warmup_momentum=None,
-    )
+from uavfuse.stages.common import OptimConfig, adamw_cosine, param_groups
 
 
 @dataclass
@@ -44,7 +29,7 @@ class EvidentialConfig(DetectorStageConfig):
 
     epochs: float | None = 20.0
     batch_size: int = 64
-    optim: OptimConfig = field(default_factory=_evidential_optim)
+    optim: OptimConfig = field(default_factory=lambda: adamw_cosine(1e-3))
     kl_anneal_epochs: int = 10
 
     def __post_init__(self) -> None:

@@ -21,22 +21,14 @@ import torch
 
 from uavfuse.errors import ConfigError
 from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
-from uavfuse.stages.common import OptimConfig, StepSchedule, param_groups, resolve_steps, warmup_steps
-
-
-def _gaussian_optim() -> OptimConfig:
-    return OptimConfig(
-        optimizer="adamw",
-        lr0=1e-4,
-        lrf=0.01,
-        momentum=0.9,
-        weight_decay=1e-4,
-        decay="cosine",
-        warmup_epochs=0.0,
-        warmup_min_steps=0,
-        warmup_bias_lr=None,
-        warmup_momentum=None,
-    )
+from uavfuse.stages.common import (
+    OptimConfig,
+    StepSchedule,
+    adamw_cosine,
+    param_groups,
+    resolve_steps,
+    warmup_steps,
+)
 
 
 @dataclass
@@ -45,7 +37,7 @@ class GaussianConfig(DetectorStageConfig):
 
     epochs: float | None = 25.0
     batch_size: int = 64
-    optim: OptimConfig = field(default_factory=_gaussian_optim)
+    optim: OptimConfig = field(default_factory=lambda: adamw_cosine(1e-4))
     head_epochs: float | None = 5.0
     head_max_steps: int | None = None
     head_lr: float = 1e-3

@@ -83,9 +83,9 @@ def _infrared_camera() -> CameraConfig:
 class TargetConfig:
     """The drone sprite: body, 4 or 6 arms with motors, and translucent rotor discs."""
 
-    size_px: list[float] = _pair(6.0, 24.0)  # rotor-tip-to-tip span in visible px, log-uniform
-    min_size_px: float = 3.0  # the whole size track is scaled up so no camera renders it smaller
-    squash: list[float] = _pair(0.3, 0.6)  # vertical foreshortening of the rotor plane
+    size_px: list[float] = _pair(10.0, 32.0)  # rotor-tip-to-tip span in visible px, log-uniform
+    min_size_px: float = 6.0  # the whole size track is scaled up so no camera renders it smaller
+    squash: list[float] = _pair(0.4, 0.7)  # vertical foreshortening of the rotor plane
     hexa_share: float = 0.2  # share of six-armed drones
     light_share: float = 0.2  # share of light (white) drones in RGB; the rest are dark
     dark_gray: list[float] = _pair(15.0, 70.0)  # RGB gray level of a dark drone
