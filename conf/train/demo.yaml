@@ -2,8 +2,8 @@
 # (data.train_crop: 96) on full-frame validation. Short schedules: warm-up in steps (100), LR decay
 # tied to each stage's step budget, EMA tau a fraction of the budget, batch 16 without accumulation,
 # validation once at the end of each stage. Budgets are optimizer steps, sized so the main job (3 seeds
-# x 2 streams, two single-threaded streams at a time) fits 30 minutes on a 2-core CPU: about 2 steps/s
-# per stream for YOLOv5n-P34 at 128 px, fp32 channels-last (this CPU has no bf16 units, and bf16
+# x 2 streams, two single-threaded streams at a time) fits 30 minutes on a 2-core CPU: about 1.9 steps/s
+# per stream for YOLOv5n-P34 on 96-px crops, fp32 channels-last (this CPU has no bf16 units: bf16
 # autocast measured 1.4x slower than fp32 here).
 defaults:
   - paper
@@ -41,3 +41,4 @@ evidential:
 
 gate:
   epochs: 20
+  record_stride: 4            # the gate learns from every 4th train frame (train-split inference is 4x cheaper)

@@ -1,7 +1,8 @@
 """Inference: a trained stream over one split → per-frame records (parquet) as an artifact.
 
 ``infer_stream`` streams the split's frames in order (:func:`uavfuse.data.stream.iter_split_batches`:
-every ``data.frame_stride``-th paired frame of every sequence, letterboxed full frames), runs the
+every ``data.frame_stride``-th paired frame of every sequence, on the train split, whose records only
+train the gate, every ``data.frame_stride × train.gate.record_stride``-th; letterboxed full frames), runs the
 detector in float32 under ``torch.inference_mode`` in batches of ``trainer.infer_batch_size``, reads
 the selected detection of each frame (:func:`uavfuse.stages.baseline.detect_frames`, confidence
 threshold ``model.conf_thres``; NMS IoU and max_det cannot change the top survivor) and writes one
@@ -53,7 +54,7 @@ def records_config(settings: Settings, modality: str, split: str) -> dict[str, A
         "root": str(Path(data.root).expanduser().resolve()),
         "modality": modality,
         "img_size": list(resolve_img_size(modality, data.img_size)),
-        "frame_stride": data.frame_stride,
+        "frame_stride": data.frame_stride * (settings.train.gate.record_stride if split == "train" else 1),
         "split": split,
         "conf_thres": settings.model.conf_thres,
     }

@@ -39,10 +39,13 @@ class GateConfig:
     lr: float = 1e-2
     batch_size: int = 256
     hidden: int = 16
+    record_stride: int = 1  # the train-split records (what the gate learns from) keep every n-th frame
 
     def __post_init__(self) -> None:
-        if self.epochs < 1 or self.lr <= 0 or self.batch_size < 1 or self.hidden < 1:
-            raise ConfigError(f"gate config needs epochs, batch_size, hidden >= 1 and lr > 0, got {self}")
+        if self.epochs < 1 or self.lr <= 0 or min(self.batch_size, self.hidden, self.record_stride) < 1:
+            raise ConfigError(
+                f"gate config needs epochs, batch_size, hidden, record_stride >= 1 and lr > 0, got {self}"
+            )
 
 
 def gate_training_table(rgb: pd.DataFrame, ir: pd.DataFrame) -> pd.DataFrame:
