@@ -15,4 +15,3 @@ img_size:                 # the synthetic cameras' native sizes, padded to multi
   visible: [224, 384]
 data:
   train_crop: 96           # random crops around / away from the target; validation on full frames
-  crop_target_prob: 0.5    # half the crops hold no target: the RGB skyline's windows and birds are drone-like
