@@ -1,10 +1,10 @@
 # CPU demo recipe (DESIGN.md §8), deltas on `paper`; pair with model=tiny and 96-px training crops
-# (data.train_crop: 96) on full-frame validation. Short schedules: warm-up in steps (100), LR decay
-# tied to each stage's step budget, EMA tau a fraction of the budget, batch 16 without accumulation,
-# validation once at the end of each stage. Budgets are optimizer steps, sized so the main job (3 seeds
-# x 2 streams, two single-threaded streams at a time) fits 30 minutes on a 2-core CPU: about 1.9 steps/s
-# per stream for YOLOv5n-P34 on 96-px crops, fp32 channels-last (this CPU has no bf16 units: bf16
-# autocast measured 1.4x slower than fp32 here).
+# (data.train_crop: 96). Short schedules: warm-up in steps (100), LR decay tied to each stage's step
+# budget, EMA tau a fraction of the budget, batch 16 without accumulation, no stage validation (the
+# study's records evaluate every stream on val and test). Budgets are optimizer steps, sized so the
+# main job (3 seeds x 2 streams, two single-threaded streams at a time) fits 30 minutes on a 2-core
+# CPU: about 1.9 steps/s per stream for YOLOv5n-P34 on 96-px crops, fp32 channels-last (this CPU has
+# no bf16 units: bf16 autocast measured 1.4x slower than fp32 here).
 defaults:
   - paper
   - _self_
@@ -13,31 +13,31 @@ precision: 32-true
 
 baseline:
   epochs: null
-  max_steps: 600
+  max_steps: 500
   batch_size: 16
   accumulate: 1
   optim:
     warmup_epochs: 0.0
     warmup_min_steps: 100
-  ema_tau: 150.0
-  val_every_steps: 600
+  ema_tau: 120.0
+  validate: false
 
 gaussian:
   head_epochs: null
-  head_max_steps: 50          # only the variance head trains: a forward and a head-only backward
+  head_max_steps: 40          # only the variance head trains: a forward and a head-only backward
   epochs: null
-  max_steps: 100
+  max_steps: 80
   batch_size: 16
-  ema_tau: 40.0
-  val_every_steps: 150
+  ema_tau: 30.0
+  validate: false
 
 evidential:
   epochs: null
-  max_steps: 150              # only the evidence head trains
+  max_steps: 120              # only the evidence head trains
   batch_size: 16
   kl_anneal_epochs: 1         # epoch = step / steps_per_epoch (fractional); ~97 steps per epoch here
-  ema_tau: 40.0
-  val_every_steps: 150
+  ema_tau: 30.0
+  validate: false
 
 gate:
   epochs: 20

@@ -142,6 +142,7 @@ def stream_is_built(cfg: DictConfig, modality: str, seed: int, store: ArtifactSt
 def _build_stream_process(cfg: dict, modality: str, seed: int, store_root: str, threads: int) -> None:
     import torch
 
+    multiprocessing.set_start_method(None, force=True)  # data workers fork as in a plain run, not spawn
     torch.set_num_threads(threads)
     build_stream(OmegaConf.create(cfg), modality, seed, ArtifactStore(store_root))
 

@@ -72,7 +72,7 @@ PRECISIONS = ("32-true", "bf16-mixed", "16-mixed")
 # Data settings that only move bytes around or pick evaluation splits; they do not change what a stage learns.
 DATA_NOT_IN_KEY = ("num_workers", "pin_memory", "persistent_workers", "cache_dir", "val_split", "test_split")
 # Stage settings that only change what is logged.
-TRAIN_NOT_IN_KEY = ("val_every_steps",)
+TRAIN_NOT_IN_KEY = ("val_every_steps", "validate")
 
 
 @dataclass
@@ -392,11 +392,12 @@ def _fit_detector_stage(
         accumulate=stage_cfg.accumulate,
         grad_clip=stage_cfg.grad_clip,
         val_every_steps=stage_cfg.val_every_steps,
+        validate=stage_cfg.validate,
     )
     started = time.perf_counter()
     trainer.fit(module, datamodule=datamodule, ckpt_path=_resume_path(workdir), weights_only=True)
     seconds = time.perf_counter() - started
-    if module.last_val_step != trainer.global_step:
+    if stage_cfg.validate and module.last_val_step != trainer.global_step:
         trainer.validate(module, datamodule=datamodule, verbose=False)
     torch.save(module.ema.module.state_dict(), workdir / WEIGHTS_FILE)
     _clean_checkpoints(workdir)

@@ -74,7 +74,8 @@ class DetectorStageConfig:
 
     The budget is ``max_steps`` optimizer steps when set, else ``epochs`` × steps per epoch (an epoch is
     one pass over the training index; with ``accumulate`` batches per step). ``val_every_steps`` None
-    validates at the end of every epoch, else every that many optimizer steps.
+    validates at the end of every epoch, else every that many optimizer steps; ``validate`` False
+    skips validation altogether (short CPU schedules, where the study's records evaluate the streams).
     """
 
     epochs: float | None = 20.0
@@ -87,6 +88,7 @@ class DetectorStageConfig:
     ema_tau: float = 2000.0
     loss: LossConfig = field(default_factory=LossConfig)
     val_every_steps: int | None = None
+    validate: bool = True
 
     def __post_init__(self) -> None:
         if self.batch_size < 1 or self.accumulate < 1:
