@@ -19,6 +19,8 @@ import itertools
 import logging
 import multiprocessing
 import os
+import threading
+import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -139,6 +141,19 @@ def stream_is_built(cfg: DictConfig, modality: str, seed: int, store: ArtifactSt
     return True
 
 
+def _die_with_parent(parent: int) -> None:
+    """Pool initializer: a daemon thread ends this worker once ``parent``, the study process, is no
+    longer its parent (it died, even by SIGKILL), so a killed main job leaves no trainer running; the
+    stage resumes from its last checkpoint on the next run."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def _build_stream_process(cfg: dict, modality: str, seed: int, store_root: str, threads: int) -> None:
     import torch
 
@@ -153,7 +168,8 @@ def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
     threads, so on a 2-core CPU two single-threaded streams train about 1.4× faster than one after the
     other). A no-op for one worker or when everything is built: :func:`train_seed` then builds (or
     reuses) the streams in process. The artifact store's locks keep concurrent builders apart."""
-    workers = int(cfg.get("stream_workers") or 1)
+    workers = cfg.get("stream_workers")
+    workers = 1 if workers is None else int(workers)
     if workers < 1:
         raise ConfigError(f"stream_workers must be >= 1, got {workers}")
     if workers == 1 or store.read_only:
@@ -166,7 +182,8 @@ def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
     threads = max(1, len(os.sched_getaffinity(0)) // workers)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=context) as pool:
+    watch = {"initializer": _die_with_parent, "initargs": (os.getpid(),)}
+    with ProcessPoolExecutor(workers, mp_context=context, **watch) as pool:
         root = str(store.root)
         futures = [pool.submit(_build_stream_process, resolved, m, seed, root, threads) for m, seed in tasks]
         for future in futures:
