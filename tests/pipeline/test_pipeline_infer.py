@@ -69,13 +69,15 @@ def test_records_match_the_detector_frame_by_frame(setup):
     np.testing.assert_array_equal(rec[["gt_x", "gt_y", "gt_w", "gt_h"]].to_numpy(), labels)
     assert rec["gt_exist"].tolist() == [t % 5 != 4 for t in range(16)] * 2
 
-    # the same frames through the detector directly
-    model = setup["model"]
+    # the same frames through the detector directly, channels-last as inference runs it (the random
+    # net has near-tied candidates, which another memory format's rounding may order differently)
+    model = setup["model"].to(memory_format=torch.channels_last)
     parts = []
     with torch.inference_mode():
         for batch in iter_split_batches(dataset, "visible", img_size=(64, 64), batch_size=32):
             meta = batch["meta"]
-            parts.append((select_detection(model(batch["images"]), model, conf_thres=0.25), meta))
+            images = batch["images"].contiguous(memory_format=torch.channels_last)
+            parts.append((select_detection(model(images), model, conf_thres=0.25), meta))
     frames, meta = parts[0]
     assert frames.detected.all() and rec["detected"].all()
     center = scale_boxes_to_original(frames.box_xywh.double(), meta["ratio"], meta["pad"], fmt="xywh").numpy()
