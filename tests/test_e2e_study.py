@@ -88,7 +88,9 @@ def test_rerunning_the_main_job_trains_and_counts_nothing_twice(main_job):
 
 def test_smoke_sweep_children_mean_std_and_idempotent_rerun(main_job):
     before = artifact_dirs(main_job)
-    uavfuse("-m", "experiment=smoke", "study=smoke_sweep")
+    uavfuse(
+        "-m", "experiment=smoke", "study=smoke_sweep", "stream_workers=1"
+    )  # streams in process, as a one-GPU job runs them
     evals = runs(main_job, "smoke_sweep")
     # abf does not depend on λ: its two λ jobs per seed are one configuration
     assert len(evals) == 2 * 1 + 2 * 2
