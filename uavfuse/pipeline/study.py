@@ -186,8 +186,12 @@ def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
     with ProcessPoolExecutor(workers, mp_context=context, **watch) as pool:
         root = str(store.root)
         futures = [pool.submit(_build_stream_process, resolved, m, seed, root, threads) for m, seed in tasks]
-        for future in futures:
-            future.result()
+        try:
+            for future in futures:
+                future.result()
+        except BaseException:  # a failed or interrupted stream stops the queue (running ones finish)
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
 
 
 def train_seed(cfg: DictConfig, seed: int, store: ArtifactStore, *, need_gate: bool = True) -> SeedArtifacts:
