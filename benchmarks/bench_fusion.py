@@ -21,8 +21,8 @@ import numpy as np
 import pandas as pd
 import torch
 
+from uavfuse.evaluation import evaluate_method
 from uavfuse.evidential import GateMLP, Opinion, fuse
-from uavfuse.pipeline.evaluate import evaluate_method
 from uavfuse.pipeline.methods import BELIEF_FUSION, METHODS, apply_method, stream_opinions
 from uavfuse.pipeline.paired import PairedFrames, pair_records
 from uavfuse.pipeline.records import ATTRIBUTES, TC_TIERS, validate_records

@@ -13,7 +13,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from uavfuse import cli
-from uavfuse.pipeline.evaluate import Evaluation
+from uavfuse.evaluation import Evaluation
 from uavfuse.pipeline.tracking import ensure_experiment, log_evaluation
 
 pytestmark = pytest.mark.slow

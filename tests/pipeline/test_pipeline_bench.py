@@ -18,7 +18,7 @@ from uavfuse.data import AntiUAVDataset
 from uavfuse.detector import YOLOv5, count_parameters, flops
 from uavfuse.detector.postprocess import FrameDetections
 from uavfuse.errors import ConfigError
-from uavfuse.evidential import GateMLP
+from uavfuse.evidential import ENCODINGS, GateMLP
 from uavfuse.pipeline.artifacts import ArtifactStore
 from uavfuse.pipeline.bench import (
     MODES,
@@ -33,7 +33,7 @@ from uavfuse.pipeline.bench import (
     run_bench,
     summarise_timings,
 )
-from uavfuse.pipeline.methods import ENCODINGS, METHODS, apply_method
+from uavfuse.pipeline.methods import METHODS, apply_method
 from uavfuse.pipeline.paired import PairedFrames, StreamFrames
 from uavfuse.pipeline.tracking import ensure_experiment, start_run
 from uavfuse.pipeline.train import WEIGHTS_FILE
@@ -132,6 +132,7 @@ def as_stream(det: FrameDetections) -> StreamFrames:
         belief=det.belief.numpy(),
         uncertainty=det.uncertainty.numpy(),
         sigma2=det.sigma2.numpy(),
+        frame_area=np.full(n, 100.0 * 80.0),
     )
 
 

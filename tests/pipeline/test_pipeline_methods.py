@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uavfuse.errors import ConfigError
+from uavfuse.evaluation.scoring import calibrate_theta, score_candidates, split_metrics
 from uavfuse.evidential import Opinion, fuse
-from uavfuse.pipeline.evaluation import calibrate_theta, score_candidates, split_metrics
 from uavfuse.pipeline.methods import METHODS, apply_method
 from uavfuse.pipeline.paired import pair_records
 from uavfuse.pipeline.records import COLUMNS, validate_records

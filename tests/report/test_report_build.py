@@ -1,8 +1,9 @@
 """build_report end to end on a tiny fake study logged to a temporary sqlite MLflow store.
 
 The study ("study"): seeds 0 and 1 of ir, rgb, dbf, dms (λ=1, θ auto, vacuous) with metrics
-value = BASE[method] + 0.1·seed (−0.1 on test), a duplicate older dbf seed-0 run (all metrics 0.1,
-must not count), a FAILED naive run, dbf at λ=0.5 (val metrics + 0.01), a bench run and every artifact.
+value = BASE[method] + 0.1·seed (−0.1 on test), a superseded older dbf seed-0 run with another Acc
+variant (all metrics 0.1, must not count), a FAILED naive run, dbf at λ=0.5 (val metrics + 0.01), ir
+and dbf under the objectness encoding (metrics − 0.05), a bench run and every artifact.
 A second experiment ("bare") has one seed, no artifacts (attributes=missing), no bench and no parent.
 """
 
@@ -25,19 +26,26 @@ BASE = {"ir": 0.8, "rgb": 0.7, "dbf": 0.85, "dms": 0.88, "naive": 0.5}
 NAMES = (
     "ap50", "map", "miou", "acc", "ause", "ece", "auroc_cls", "auroc_fail_u", "auroc_fail_sigma2",
     "precision", "recall", "specificity", "balanced_accuracy", "gate_median_signal", "gate_max_signal",
-    "gate_active", "theta_cls", "share_both", "share_one", "share_neither", "max_conflict",
+    "gate_active", "gate_active_grid", "theta_cls", "share_both", "share_one", "share_neither",
+    "max_conflict", "max_conflict_both", "max_conflict_one", "max_conflict_neither", "fps",
 )  # fmt: skip
+FPS = {"ir": 80.0, "rgb": 78.0, "dbf": 40.0, "dms": 39.0, "naive": 38.0}
 
 
 def value(method: str, seed: int, split: str, name: str) -> float:
     base = BASE[method] + 0.1 * seed - (0.1 if split == "test" else 0.0)
     special = {
         "gate_active": {"ir": 0.0, "rgb": 1.0, "dbf": float(seed), "dms": 0.0, "naive": 0.0}[method],
+        "gate_active_grid": {"ir": 0.0, "rgb": 1.0, "dbf": 1.0, "dms": 0.0, "naive": 1.0}[method],
+        "fps": FPS[method] + seed,
         "theta_cls": 0.5 + 0.05 * seed,
         "share_both": 0.70 + 0.02 * seed,
         "share_one": 0.2,
         "share_neither": 0.1 - 0.02 * seed,
         "max_conflict": 1e-7 * (1 + seed),
+        "max_conflict_both": 1e-7 * (1 + seed),
+        "max_conflict_one": 0.0,
+        "max_conflict_neither": 0.0,
         "auroc_fail_sigma2": base - 0.1 if method == "ir" else base + 0.05,
     }
     return special.get(name, base)
@@ -58,7 +66,7 @@ def artifacts_of(method: str, seed: int) -> dict[str, pd.DataFrame]:
         "curves/sparsification_test.csv": pd.DataFrame(
             {"fraction": f, "curve": 0.3 * (1 - f) + 0.02 * seed, "oracle": 0.3 * (1 - f) ** 2}
         ),
-        "curves/reliability_test.csv": pd.DataFrame(
+        "curves/reliability_val.csv": pd.DataFrame(
             {
                 "bin_lo": bins,
                 "bin_hi": bins + 0.1,
@@ -72,16 +80,17 @@ def artifacts_of(method: str, seed: int) -> dict[str, pd.DataFrame]:
         ),
     }
     if method in ("ir", "rgb", "dbf"):
-        subsets = ["TC", "FM", "TC:easy", "TC:hard"]
+        subsets = ["ALL", "TC", "FM", "OC", "TC:easy", "TC:hard"]
         out["tables/attributes_test.csv"] = pd.DataFrame(
-            {"sequences": 3, "frames": 30, "acc": BASE[method] + 0.1 * seed - 0.2, "ece": 0.1 + 0.01 * seed,
-             "rho_u_iou": -BASE[method], "mean_u": 0.1},
+            {"sequences": [8, 3, 3, 2, 3, 3], "frames": 30, "acc": BASE[method] + 0.1 * seed - 0.2,
+             "ece": 0.1 + 0.01 * seed, "rho_u_iou": -BASE[method], "mean_u": 0.1},
             index=subsets,
         )  # fmt: skip
     if method in ("ir", "rgb"):
         ovl = 0.8 + 0.02 * seed if method == "ir" else 0.5 + 0.04 * seed
         out["tables/sigma2_size_val.csv"] = pd.DataFrame(
-            {"size_lo": [4.0, 8.0, 12.0], "size_hi": [8.0, 12.0, 30.0], "frames": 10, "failures": 2,
+            {"size_lo": [0.7e-3, 3.8e-3, 5.4e-3], "size_hi": [3.8e-3, 5.4e-3, 30.4e-3], "frames": 10,
+             "successes": 8, "failures": 2, "sigma2_success": 0.02 + 0.001 * seed, "sigma2_failure": 0.03,
              "ovl": ovl, "auroc": 0.6 if method == "ir" else 0.75},
             index=pd.Index(["small", "medium", "large"], name="bin"),
         )  # fmt: skip
@@ -99,10 +108,12 @@ class Logger:
         self.folder = folder
         self.clock = int(time.time() * 1000)
 
-    def run(self, eid, tags, metrics=None, artifacts=None, status="FINISHED") -> str:
+    def run(self, eid, tags, metrics=None, artifacts=None, status="FINISHED", params=None) -> str:
         self.clock += 1000
         run = self.client.create_run(eid, start_time=self.clock, tags=tags)
         rid = run.info.run_id
+        for key, value in (params or {}).items():
+            self.client.log_param(rid, key, value)
         if metrics:
             batch = [Metric(k, float(v), self.clock, 0) for k, v in metrics.items()]
             self.client.log_batch(rid, metrics=batch)
@@ -123,11 +134,17 @@ def eval_tags(parent, method, seed, lam="1.0", **extra):
         "lambda": lam,
         "theta_cls": "auto",
         "encoding": "vacuous",
+        "acc_variant": "antiuav",
+        "dataset": "synthetic",
+        "code_version": "c0de",
         "experiment": "study",
         "git_sha": "abc123",
         "mlflow.parentRunId": parent,
     }
     return {**tags, **extra}
+
+
+PARAMS = {"eval.acc_variant": "antiuav", "eval.method": "dbf"}
 
 
 EXPECTED = [{"seed": s, "fusion": m, "lambda": 1.0} for s in (0, 1, 2) for m in ("ir", "rgb", "dbf")]
@@ -142,12 +159,25 @@ def study(tmp_path_factory):
     eid = log.client.create_experiment("study", artifact_location=str(tmp / "artifacts"))
     parent = log.run(eid, {"kind": "study"})
     ids = {}
-    old = log.run(eid, eval_tags(parent, "dbf", 0, git_sha="old999"), {k: 0.1 for k in metrics_of("dbf", 0)})
+    old = log.run(
+        eid,
+        eval_tags(parent, "dbf", 0, git_sha="old999", acc_variant="edtc"),
+        {k: 0.1 for k in metrics_of("dbf", 0)},
+        params={**PARAMS, "eval.acc_variant": "edtc"},
+    )
     for method in ("ir", "rgb", "dbf", "dms"):
         for seed in (0, 1):
             ids[method, seed] = log.run(
-                eid, eval_tags(parent, method, seed), metrics_of(method, seed), artifacts_of(method, seed)
+                eid,
+                eval_tags(parent, method, seed),
+                metrics_of(method, seed),
+                artifacts_of(method, seed),
+                params={**PARAMS, "eval.method": method},
             )
+    for method in ("ir", "dbf"):
+        for seed in (0, 1):
+            shifted = {k: v - 0.05 for k, v in metrics_of(method, seed).items()}
+            log.run(eid, eval_tags(parent, method, seed, encoding="objectness"), shifted)
     failed = log.run(eid, eval_tags(parent, "naive", 0), status="FAILED")
     for seed in (0, 1):
         log.run(eid, eval_tags(parent, "dbf", seed, lam="0.5"), metrics_of("dbf", seed, ("val",), 0.01))
@@ -161,7 +191,9 @@ def study(tmp_path_factory):
 
     bare_id = log.client.create_experiment("bare", artifact_location=str(tmp / "artifacts_bare"))
     for method in ("ir", "dbf"):
-        log.run(bare_id, eval_tags("", method, 0, attributes="missing"), metrics_of(method, 0))
+        log.run(
+            bare_id, eval_tags("", method, 0, attributes="missing", dataset="real"), metrics_of(method, 0)
+        )
     bare = build_report(uri, "bare", out_dir=tmp / "out" / "bare")
     return {"uri": uri, "tmp": tmp, "result": result, "bare": bare, "parent": parent, "ids": ids,
             "old": old, "failed": failed, "client": log.client}  # fmt: skip
@@ -182,7 +214,7 @@ def cell(frame: pd.DataFrame, **where) -> pd.Series:
 
 def test_every_table_in_all_three_formats(study):
     for result in (study["result"], study["bare"]):
-        assert len(result.tables) == 9
+        assert len(result.tables) == 10
         for key in result.tables:
             tex = read(result, key, "tex")
             assert all(s in tex for s in (r"\begin{tabular}", r"\toprule", r"\midrule", r"\bottomrule"))
@@ -201,6 +233,17 @@ def test_mean_std_match_hand_computed_values(study):
     assert r"$0.850 \pm 0.071$" in read(result, "tab1_detection", "tex")
     assert cell(det, split="test", method="rgb", metric="ause")["mean"] == pytest.approx(0.65)
     assert r"$\mathbf{0.6500 \pm 0.0707}$" in read(result, "tab1_detection", "tex")  # AUSE ↓, 4 decimals
+
+
+def test_detection_table_names_its_setting_and_the_published_references(study):
+    md = read(study["result"], "tab1_detection", "md")
+    assert "Acc variant: antiuav" in md and "λ = 1, encoding vacuous" in md
+    edtc = next(line for line in md.splitlines() if "EDTC (published; other protocol)" in line)
+    assert edtc.startswith("| Test |") and "| 0.617 |" in edtc
+    assert "| EDTC* (published; other protocol) | — | — | — | 0.634 | — |" in md
+    det = read(study["result"], "tab1_detection", "csv")
+    assert cell(det, method="EDTC*")["source"] == "published; other protocol"
+    assert "own modality's labels" in md and "either modality" in md
 
 
 def test_best_is_bold_and_dms_ap_is_daggered_not_ranked(study):
@@ -245,33 +288,54 @@ def test_missing_and_failed_runs_are_listed(study):
     assert "None: every expected run finished" in study["bare"].report.read_text()
 
 
-def test_duplicate_identity_counts_once_newest(study):
+def test_a_cell_counts_its_latest_run_and_lists_the_superseded(study):
     result = study["result"]
     det = read(result, "tab1_detection", "csv")
     row = cell(det, split="val", method="dbf", metric="ap50")
-    assert row["n"] == 2 and row["mean"] == pytest.approx(0.9)  # the old 0.1 run is not counted
-    dup = pd.read_csv(result.out_dir / "duplicates.csv")
-    assert dup["run_id"].tolist() == [study["old"]]
-    assert dup["kept_run_id"].tolist() == [study["ids"]["dbf", 0]] and dup["git_sha"].tolist() == ["old999"]
-    assert study["old"] in result.report.read_text().split("## Duplicate runs")[1]
+    assert row["n"] == 2 and row["mean"] == pytest.approx(0.9)  # the old edtc run (0.1) is not counted
+    old = pd.read_csv(result.out_dir / "superseded_runs.csv")
+    assert old["run_id"].tolist() == [study["old"]] and not (result.out_dir / "duplicates.csv").exists()
+    assert old["kept_run_id"].tolist() == [study["ids"]["dbf", 0]] and old["git_sha"].tolist() == ["old999"]
+    assert old["acc_variant"].tolist() == ["edtc"] and old["kept_acc_variant"].tolist() == ["antiuav"]
+    assert old["changed"].tolist() == ["eval.acc_variant: edtc → antiuav"]
+    assert study["old"] in result.report.read_text().split("## Superseded runs")[1]
+
+
+def test_the_most_recently_requested_run_of_a_cell_counts(study, tmp_path):
+    """A rerun that finds its identity done re-requests the older run: that one counts again."""
+    log = Logger(study["uri"], tmp_path)
+    eid = log.client.create_experiment("requeue", artifact_location=str(tmp_path / "artifacts"))
+    first = log.run(eid, eval_tags("", "ir", 0), {"val/acc": 0.5})
+    second = log.run(eid, eval_tags("", "ir", 0, acc_variant="edtc"), {"val/acc": 0.7})
+    runs = collect_runs(study["uri"], "requeue")
+    assert runs.evals.loc[runs.evals["counted"], "run_id"].tolist() == [second]
+    log.client.set_tag(first, "requested_at", str(log.clock + 5000))
+    runs = collect_runs(study["uri"], "requeue")
+    assert runs.evals.loc[runs.evals["counted"], "run_id"].tolist() == [first]
+    assert runs.superseded["run_id"].tolist() == [second]
 
 
 def test_conflict_theta_and_size_tables(study):
     result = study["result"]
     conflict = read(result, "tab2_conflict", "csv")
-    row = cell(conflict, split="val", metric="share_both")
-    assert row["mean"] == pytest.approx(0.71) and row["n"] == 2  # one value per seed, not per run
-    assert "71.0 ± 1.4 %" in read(result, "tab2_conflict", "md")
-    assert r"$1.5\times10^{-7} \pm 7.1\times10^{-8}$" in read(result, "tab2_conflict", "tex")
+    row = cell(conflict, situation="both")
+    assert row["split"] == "test" and row["seeds"] == 2  # one value per seed, not per run
+    assert row["share_min"] == pytest.approx(0.70) and row["share_max"] == pytest.approx(0.72)
+    assert row["max_conflict"] == pytest.approx(2e-7)  # the max over frames and seeds
+    md = read(result, "tab2_conflict", "md")
+    assert "| Both streams detect | 70.0–72.0% | ≤ 2.0e-07 |" in md
+    assert "| One stream detects | 20.0–20.0% | 0 |" in md and "test split" in md
     theta = read(result, "tab4_theta_sweep", "md")
-    assert "active in 1/2 seeds" in next(x for x in theta.splitlines() if x.startswith("| DBF"))
-    assert "inert" in next(x for x in theta.splitlines() if x.startswith("| IR"))
+    dbf = next(x for x in theta.splitlines() if x.startswith("| DBF"))
+    assert "| active |" in dbf and "active in 1/2 seeds" in dbf  # over the grid vs at θ*
+    assert dbf.count("inert") == 0 and "inert" in next(x for x in theta.splitlines() if x.startswith("| IR"))
     assert "0.53 ± 0.04" in theta
     size = read(result, "tab8_sigma2_size", "csv")
     gap = cell(size, modality="ir-rgb", bin="small", metric="ovl")
     assert gap["mean"] == pytest.approx(0.29) and gap["std"] == pytest.approx(np.std([0.3, 0.28], ddof=1))
     size_md = read(result, "tab8_sigma2_size", "md")
-    assert "| 16 | 4 |" in size_md and "0.290 ± 0.014" in size_md
+    assert "| IR | small | 0.7–3.8 | 16 | 4 | 0.021 ± 0.001 | 0.030 ± 0.000 |" in size_md
+    assert "0.290 ± 0.014" in size_md
 
 
 def test_attribute_table_and_its_not_available_path(study):
@@ -281,6 +345,10 @@ def test_attribute_table_and_its_not_available_path(study):
     md = read(study["result"], "tab6_attributes", "md")
     assert "TC-Easy" in md and "Thermal crossover by difficulty" in md
     assert "**0.700 ± 0.071**" in next(x for x in md.splitlines() if x.startswith("| TC |"))  # DBF acc
+    rows = [x.split(" | ")[0] for x in md.splitlines() if x.startswith("| ")][1:]
+    assert rows[:4] == ["| ALL", "| TC", "| FM", "| OC*"]  # ALL first; OC has 2 sequences
+    assert "| ALL | 8 |" in md and "* fewer than 3 sequences (OC)" in md and "Acc variant: antiuav" in md
+    assert cell(attrs, subset="OC", method="ir", metric="acc")["few_sequences"]
     bare = study["bare"]
     assert read(bare, "tab6_attributes", "csv")["note"].tolist() == [
         "attribute labels not available for this dataset"
@@ -290,10 +358,9 @@ def test_attribute_table_and_its_not_available_path(study):
 
 def test_efficiency_and_lambda_sweep(study):
     eff = read(study["result"], "tab7_efficiency", "md")
-    assert (
-        "| IR | 7.95 | 28.40 | 82.5 | 150.0 |" in eff and "GFLOPs @ 512x640" in eff and "device: cpu" in eff
-    )
-    assert "no FINISHED efficiency" in read(study["bare"], "tab7_efficiency", "md")
+    assert "| IR | 7.95 | 28.40 | 80.5 ± 0.7 | 80.5 ± 0.7 | 82.5 | 150.0 |" in eff
+    assert "GFLOPs @ 512x640" in eff and "device: cpu" in eff and "FPS (val)" in eff
+    assert "| IR | — | — | 80.0 ± — | 80.0 ± — | — | — |" in read(study["bare"], "tab7_efficiency", "md")
     lam = read(study["result"], "lambda_sweep", "csv")
     assert sorted(lam["lambda"].unique().tolist()) == [0.5, 1.0]
     assert cell(lam, method="dbf", metric="ap50", **{"lambda": 0.5})["mean"] == pytest.approx(0.91)
@@ -303,7 +370,7 @@ def test_efficiency_and_lambda_sweep(study):
 def test_figures_written_or_skipped_with_a_note(study):
     result = study["result"]
     names = sorted(p.name for p in result.figures)
-    assert names == ["reliability_test.png", "sigma2_by_outcome_val.png", "sparsification_test.png",
+    assert names == ["reliability_val.png", "sigma2_by_outcome_val.png", "sparsification_test.png",
                      "theta_sweep_val.png"]  # fmt: skip
     for path in result.figures:
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
@@ -311,6 +378,29 @@ def test_figures_written_or_skipped_with_a_note(study):
     bare = study["bare"]
     assert bare.figures == () and len(bare.skipped) == 4
     assert bare.report.read_text().count("_Skipped: no `curves/") == 4
+
+
+def test_encoding_comparison_and_vs_study(study):
+    result = study["result"]
+    enc = read(result, "encoding_comparison", "csv")
+    ir = cell(enc, split="val", method="ir", encoding="objectness", metric="acc")
+    assert ir["mean"] == pytest.approx(0.8) and ir["n"] == 2  # (0.75 + 0.85) / 2
+    assert cell(enc, split="val", method="ir", encoding="vacuous", metric="acc")["mean"] == pytest.approx(
+        0.85
+    )
+    assert "fewer than two opinion encodings" in read(study["bare"], "encoding_comparison", "md")
+    vs = pd.read_csv(result.out_dir / "vs_study.csv")
+    row = cell(vs, table="Table 1", split="test", method="ir", metric="acc")
+    assert row["study"] == 0.604 and row["ours"] == pytest.approx(0.75) and row["seeds"] == 2
+    assert row["difference"] == pytest.approx(0.75 - 0.604)
+    fps = cell(vs, table="Table 7", split="val", method="dbf", metric="fps")
+    assert fps["study"] == 39.67 and fps["ours"] == pytest.approx(40.5)
+    text = (result.out_dir / "vs_study.md").read_text()
+    assert text.splitlines()[0].endswith(
+        "synthetic stand-in: the shape is comparable, the absolute values are not"
+    )
+    assert "| Table 1 | test | IR | acc | 0.604 | 0.75 ± 0.071 | +0.146 |" in text
+    assert "synthetic" not in (study["bare"].out_dir / "vs_study.md").read_text().splitlines()[0]
 
 
 def test_report_logged_to_the_parent_run(study):
@@ -342,7 +432,10 @@ def test_selection_prefers_defaults_and_rejects_ambiguity(study):
     runs = collect_runs(study["uri"], "study")
     chosen = select_runs(runs)
     assert chosen.lambdas["dbf"] == "1.0" and chosen.encoding == "vacuous" and chosen.theta_cls == "auto"
-    assert len(chosen.runs) == 8
+    assert len(chosen.runs) == 8 and set(select_runs(runs, encoding="objectness").runs["fusion"]) == {
+        "ir",
+        "dbf",
+    }
     assert set(select_runs(runs, lam=0.5).runs.query("fusion == 'dbf'")["lambda"]) == {"0.5"}
     with pytest.raises(ConfigError, match="lambda of dbf"):
         select_runs(runs, lam=2)

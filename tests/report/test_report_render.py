@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from uavfuse.errors import ConfigError
-from uavfuse.report.collect import IDENTITY, StudyRuns, canonical, missing_runs
+from uavfuse.report.collect import CELL, StudyRuns, canonical, missing_runs
 from uavfuse.report.figures import NoData, band, reliability_bins
 from uavfuse.report.render import stat_md, stat_tex, tex_escape, to_latex, to_markdown
 from uavfuse.report.tables import (
@@ -126,7 +126,7 @@ def test_canonical_tags():
 
 
 def _study(rows) -> StudyRuns:
-    evals = pd.DataFrame(rows, columns=[*IDENTITY, "status", "run_id"])
+    evals = pd.DataFrame(rows, columns=[*CELL, "status", "run_id"])
     evals["counted"] = evals["status"] == "FINISHED"
     return StudyRuns("sqlite:///x.db", "e", "1", evals, pd.DataFrame(), pd.DataFrame(), None, {}, None)
 
@@ -158,6 +158,6 @@ def test_missing_runs_logic():
 
 def test_attribute_table_without_input_says_so():
     for empty in (None, pd.DataFrame()):
-        table = attribute_table(empty)
+        table = attribute_table(empty, "antiuav")
         assert not table.available and table.tidy["note"].tolist() == [NOT_AVAILABLE_ATTRIBUTES]
         assert NOT_AVAILABLE_ATTRIBUTES in to_markdown(table) and NOT_AVAILABLE_ATTRIBUTES in to_latex(table)

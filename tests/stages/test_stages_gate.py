@@ -85,3 +85,21 @@ def test_gate_training_reduces_bce_on_separable_records():
 def test_gate_config_validation():
     with pytest.raises(ConfigError):
         GateConfig(epochs=0)
+
+
+def test_objectness_gate_learns_from_encoded_beliefs():
+    """Under ``objectness`` a detecting stream's (1 − o)·b_uav moves into background belief; a stream
+    without detection stays vacuous. Hand values: RGB o = 0.5 on frame 0, IR misses frame 0."""
+    rgb = _stream([0.8, 0.6], [0.1, 0.2], [True, True]).assign(
+        u=[0.1, 0.2], detected=[True, True], objectness=[0.5, 1.0]
+    )
+    ir = _stream([0.0, 0.7], [0.0, 0.1], [False, True]).assign(
+        u=[1.0, 0.2], detected=[False, True], objectness=[np.nan, 0.25]
+    )
+    table = gate_training_table(rgb, ir, "objectness")
+    np.testing.assert_allclose(table[["b_uav_rgb", "b_bg_rgb"]], [[0.4, 0.5], [0.6, 0.2]])
+    np.testing.assert_allclose(table[["b_uav_ir", "b_bg_ir"]], [[0.0, 0.0], [0.175, 0.625]])
+    vacuous = gate_training_table(rgb, ir)
+    np.testing.assert_allclose(vacuous[["b_uav_rgb", "b_bg_rgb"]], [[0.8, 0.1], [0.6, 0.2]])
+    with pytest.raises(ConfigError, match="encoding"):
+        gate_training_table(rgb, ir, "softmax")

@@ -4,7 +4,7 @@ Class order everywhere is ``[uav, background]`` (K = 2); nothing here imports th
 Invalid input raises ``ValueError`` with a message naming the value and what is wrong.
 """
 
-from uavfuse.evidential.encoding import objectness_encoding
+from uavfuse.evidential.encoding import ENCODINGS, encode_opinion, objectness_encoding
 from uavfuse.evidential.fusion import FUSION_METHODS, agreement, conflict, fuse
 from uavfuse.evidential.gate import GateMLP, gated_fusion
 from uavfuse.evidential.losses import EDL_FORMS, dirichlet_kl_to_uniform, edl_loss, gaussian_nll
@@ -13,6 +13,7 @@ from uavfuse.evidential.schedule import kl_annealing_weight
 
 __all__ = [
     "EDL_FORMS",
+    "ENCODINGS",
     "FUSION_METHODS",
     "GateMLP",
     "Opinion",
@@ -20,6 +21,7 @@ __all__ = [
     "conflict",
     "dirichlet_kl_to_uniform",
     "edl_loss",
+    "encode_opinion",
     "fuse",
     "gated_fusion",
     "gaussian_nll",

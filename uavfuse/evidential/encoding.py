@@ -1,7 +1,8 @@
 """Frame-opinion encodings of DESIGN.md §3 "Opinion encoding" (beyond the study).
 
-``encoding=vacuous`` (the study) needs no code: a stream without a detection contributes
-``Opinion.vacuous``. ``encoding=objectness`` is :func:`objectness_encoding`.
+``encoding=vacuous`` (the study): the opinion as recorded (a stream without a detection contributes
+``Opinion.vacuous``). ``encoding=objectness`` is :func:`objectness_encoding`. :func:`encode_opinion`
+dispatches on the name, so the evaluation, the bench and the gate's training data encode alike.
 """
 
 from __future__ import annotations
@@ -10,6 +11,18 @@ import torch
 from torch import Tensor
 
 from uavfuse.evidential.opinion import Opinion
+
+ENCODINGS = ("vacuous", "objectness")
+
+
+def encode_opinion(opinion: Opinion, objectness: Tensor, detected: Tensor, encoding: str) -> Opinion:
+    """A stream's frame opinion under ``encoding`` (one of :data:`ENCODINGS`); ``objectness`` may be
+    NaN where not ``detected``. Raises ``ValueError`` for an unknown encoding."""
+    if encoding not in ENCODINGS:
+        raise ValueError(f"unknown opinion encoding {encoding!r}; expected one of {ENCODINGS}")
+    if encoding == "vacuous":
+        return opinion
+    return objectness_encoding(opinion, torch.where(detected, objectness, 1.0), detected)
 
 
 def objectness_encoding(opinion: Opinion, objectness: Tensor, detected: Tensor) -> Opinion:

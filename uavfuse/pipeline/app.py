@@ -17,6 +17,7 @@ from uavfuse.data import AntiUAVDataset
 from uavfuse.data.synth import generate_dataset
 from uavfuse.data.synth.config import register_configs
 from uavfuse.errors import ConfigError, DatasetError
+from uavfuse.evidential import ENCODINGS
 from uavfuse.pipeline.artifacts import ArtifactStore
 from uavfuse.pipeline.study import (
     Tracking,
@@ -85,7 +86,7 @@ def bench_study(cfg: DictConfig, tracking: Tracking) -> str:
     store = ArtifactStore(cfg.paths.artifacts)
     seed = int(cfg.seeds[0])
     models = {m: train_stream(stream_cfg(cfg, m), m, seed, store)["evidential"] for m in cfg.modalities}
-    gate = train_seed(cfg, seed, store).gate
+    gate = train_seed(cfg, seed, store, gate_encodings=["vacuous"]).gate("vacuous")
     result = run_bench(
         models,
         cfg.data.root,
@@ -138,14 +139,15 @@ def run(cfg: DictConfig) -> None:
 
 
 def train(cfg: DictConfig) -> None:
-    """Train (or reuse) both streams' stages and the gate for every seed; no evaluation."""
+    """Train (or reuse) both streams' stages and a gate per encoding for every seed; no evaluation."""
     ensure_dataset(cfg)
     store = ArtifactStore(cfg.paths.artifacts)
     open_tracking(cfg, parent=False)
     build_streams(cfg, store)
     for seed in cfg.seeds:
-        art = train_seed(cfg, int(seed), store)
-        print(f"seed {seed}: gate {art.gate.path}")
+        art = train_seed(cfg, int(seed), store, gate_encodings=ENCODINGS)
+        for encoding, gate in art.gates.items():
+            print(f"seed {seed}: gate ({encoding}) {gate.path}")
 
 
 def infer(cfg: DictConfig) -> None:
@@ -155,7 +157,7 @@ def infer(cfg: DictConfig) -> None:
     open_tracking(cfg, parent=False)
     build_streams(cfg, store)
     for seed in cfg.seeds:
-        art = train_seed(cfg, int(seed), store, need_gate=False)
+        art = train_seed(cfg, int(seed), store)
         for split, streams in art.records.items():
             for modality, artifact in streams.items():
                 print(f"seed {seed} {split:5s} {modality:9s} {artifact.path / 'records.parquet'}")

@@ -56,7 +56,6 @@ from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evidential import GateMLP, Opinion
 from uavfuse.pipeline.artifacts import Artifact
 from uavfuse.pipeline.methods import (
-    ENCODINGS,
     FUSION_ORDER,
     METHODS,
     STREAM_METHODS,
@@ -188,8 +187,6 @@ def fuse_detections(
     """``method`` on the streams' selected detections of a batch (``select_detection`` output per modality),
     in torch on their device: the same decisions as :func:`uavfuse.pipeline.methods.apply_method` on the
     equivalent records, plus the output gate at ``theta``. ``gate`` is required for ``gated``."""
-    if encoding not in ENCODINGS:
-        raise ConfigError(f"unknown opinion encoding {encoding!r}; expected one of {ENCODINGS}")
     modalities = method_streams(method, tuple(detections))
     needed = modalities if method in STREAM_METHODS else tuple(dict.fromkeys((*FUSION_ORDER, *modalities)))
     if any(m not in detections for m in needed):

@@ -24,13 +24,12 @@ import numpy as np
 import torch
 
 from uavfuse.errors import ConfigError
-from uavfuse.evidential import Opinion, fuse, gated_fusion, objectness_encoding
+from uavfuse.evidential import Opinion, encode_opinion, fuse, gated_fusion
 from uavfuse.pipeline.paired import PairedFrames
 
 STREAM_METHODS = {"ir": "infrared", "rgb": "visible"}
 BELIEF_FUSION = ("naive", "abf", "dbf", "dbf_doc")
 METHODS = ("ir", "rgb", *BELIEF_FUSION, "gated", "dms")
-ENCODINGS = ("vacuous", "objectness")
 FUSION_ORDER = ("visible", "infrared")
 UNCERTAINTY_GATED = ("ir", "rgb", "abf", "dbf", "dbf_doc", "dms")
 
@@ -66,6 +65,12 @@ class MethodOutput:
         """The class condition b(uav) > b(bg)."""
         return self.belief[:, 0] > self.belief[:, 1]
 
+    @property
+    def projected(self) -> np.ndarray:
+        """float64[N, 2]: the projected probability P = b + u / K of the method's opinion."""
+        opinion = Opinion(torch.from_numpy(self.belief), torch.from_numpy(self.uncertainty))
+        return opinion.projected().numpy()
+
     def emitted(self, theta: float) -> np.ndarray:
         """bool[N]: the output gate — a box exists, b(uav) > b(bg) and gate_signal < θ."""
         return self.has_box & self.says_uav & (self.gate_signal < theta)
@@ -73,11 +78,10 @@ class MethodOutput:
 
 def encode(opinion: Opinion, objectness: torch.Tensor, detected: torch.Tensor, encoding: str) -> Opinion:
     """A stream's frame opinion under ``encoding`` (``vacuous``: as recorded; ``objectness``: see module)."""
-    if encoding not in ENCODINGS:
-        raise ConfigError(f"unknown opinion encoding {encoding!r}; expected one of {ENCODINGS}")
-    if encoding == "vacuous":
-        return opinion
-    return objectness_encoding(opinion, torch.where(detected, objectness, 1.0), detected)
+    try:
+        return encode_opinion(opinion, objectness, detected, encoding)
+    except ValueError as err:
+        raise ConfigError(str(err)) from err
 
 
 def stream_opinions(paired: PairedFrames, encoding: str) -> dict[str, Opinion]:

@@ -29,6 +29,8 @@ STREAM_COLUMNS = [
     "b_bg",
     "u",
     "sigma2",
+    "frame_w",
+    "frame_h",
 ]
 
 
@@ -39,7 +41,7 @@ class StreamFrames:
     gt_exist bool[N]; gt_box float64[N, 4] xywh in the stream's own pixels (NaN absent);
     detected bool[N]; box float64[N, 4] (NaN when not detected); objectness float64[N] (NaN when not
     detected); belief float64[N, 2] ([uav, background]); uncertainty float64[N]; sigma2 float64[N]
-    (+inf when not detected).
+    (+inf when not detected); frame_area float64[N]: the stream's original frame size w·h in pixels².
     """
 
     gt_exist: np.ndarray
@@ -50,6 +52,7 @@ class StreamFrames:
     belief: np.ndarray
     uncertainty: np.ndarray
     sigma2: np.ndarray
+    frame_area: np.ndarray
 
     def take(self, index: np.ndarray) -> StreamFrames:
         """The same stream on a subset of frames (boolean mask or integer index)."""
@@ -100,6 +103,7 @@ def _stream_frames(table: pd.DataFrame, suffix: str) -> StreamFrames:
         belief=cols(("b_uav", "b_bg")),
         uncertainty=col("u").astype(np.float64),
         sigma2=col("sigma2").astype(np.float64),
+        frame_area=col("frame_w").astype(np.float64) * col("frame_h").astype(np.float64),
     )
 
 

@@ -15,6 +15,7 @@ train the (seed, modality) streams side by side, the CPU's cores split between t
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import multiprocessing
@@ -29,11 +30,15 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from uavfuse.data.synth.writer import MANIFEST as SYNTH_MANIFEST
 from uavfuse.errors import ConfigError
+from uavfuse.evaluation import SPLITS, THETA_GRID, evaluate_method
+from uavfuse.evaluation.job import CALIBRATION_SPLIT, check_acc_variant, check_theta
+from uavfuse.evaluation.version import code_version
+from uavfuse.evidential import ENCODINGS
 from uavfuse.pipeline.artifacts import Artifact, ArtifactStore, MissingArtifactError
-from uavfuse.pipeline.evaluate import evaluate_method
 from uavfuse.pipeline.infer import infer_stream
-from uavfuse.pipeline.methods import ENCODINGS, METHODS
+from uavfuse.pipeline.methods import METHODS
 from uavfuse.pipeline.paired import PairedFrames, pair_records
 from uavfuse.pipeline.records import read_records
 from uavfuse.pipeline.tracking import (
@@ -42,6 +47,7 @@ from uavfuse.pipeline.tracking import (
     finished_run,
     git_sha,
     log_evaluation,
+    mark_requested,
     run_identity,
     start_run,
 )
@@ -91,7 +97,29 @@ def eval_config(cfg: DictConfig | Mapping[str, Any]) -> EvalConfig:
         raise ConfigError(
             f"eval: unknown methods/encodings {unknown}; methods {METHODS}, encodings {ENCODINGS}"
         )
+    check_theta(ev.theta_cls)
+    check_acc_variant(ev.acc_variant)
     return ev
+
+
+JOB_AXES = ("methods", "lambdas", "default_lambda", "encodings")
+
+
+def eval_settings(job: EvalJob, ev: EvalConfig) -> dict[str, Any]:
+    """The full configuration of one evaluation (logged as ``eval.*`` params, part of its identity):
+    the job's method, λ and encoding, every other :class:`EvalConfig` setting (so a setting added
+    there enters the identity by itself), the θ grid, the splits and the calibration split."""
+    others = {k: v for k, v in dataclasses.asdict(ev).items() if k not in JOB_AXES}
+    return {
+        "method": job.method,
+        "lambda": float(job.lam),
+        "encoding": job.encoding,
+        **others,
+        "theta_cls": str(ev.theta_cls),
+        "theta_grid": list(THETA_GRID) if ev.theta_cls == "auto" else [],
+        "splits": list(SPLITS),
+        "calibration_split": CALIBRATION_SPLIT,
+    }
 
 
 def eval_jobs(seeds: Sequence[int], ev: EvalConfig) -> list[EvalJob]:
@@ -112,16 +140,31 @@ def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
 
 @dataclass(frozen=True)
 class SeedArtifacts:
-    """What evaluation of one seed consumes: records[split][modality] and the gate."""
+    """What evaluation of one seed consumes: records[split][modality] and the gate per encoding (a gate
+    learns from beliefs under one encoding and is applied under that encoding only)."""
 
     records: Mapping[str, Mapping[str, Artifact]]
-    gate: Artifact | None
+    gates: Mapping[str, Artifact]
 
-    def input_keys(self, splits: Sequence[str]) -> dict[str, str]:
+    def input_keys(self, splits: Sequence[str], encoding: str, method: str) -> dict[str, str]:
+        """The artifact keys an evaluation of ``method`` under ``encoding`` reads."""
         keys = {f"{s}/{m}": a.key for s in splits for m, a in self.records[s].items()}
-        if self.gate is not None:
-            keys["gate"] = self.gate.key
+        if method == "gated":
+            keys["gate"] = self.gate(encoding).key
         return keys
+
+    def gate(self, encoding: str) -> Artifact:
+        if encoding not in self.gates:
+            raise ConfigError(f"no gate trained for encoding {encoding!r} (trained: {sorted(self.gates)})")
+        return self.gates[encoding]
+
+    def seconds_per_frame(self, split: str) -> dict[str, float]:
+        """Each stream's record inference wall time per frame on ``split`` (its artifact's meta)."""
+        out = {}
+        for modality, artifact in self.records[split].items():
+            result = artifact.meta["result"]
+            out[modality] = float(result["seconds"]) / max(int(result["frames"]), 1)
+        return out
 
 
 def build_stream(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> dict[str, Artifact]:
@@ -194,19 +237,25 @@ def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
             raise
 
 
-def train_seed(cfg: DictConfig, seed: int, store: ArtifactStore, *, need_gate: bool = True) -> SeedArtifacts:
-    """Both streams' stages and records on every split, then the gate, for ``seed`` (reused if present)."""
+def train_seed(
+    cfg: DictConfig, seed: int, store: ArtifactStore, *, gate_encodings: Sequence[str] = ()
+) -> SeedArtifacts:
+    """Both streams' stages and records on every split, then one gate per encoding in
+    ``gate_encodings``, for ``seed`` (reused if present)."""
     records: dict[str, dict[str, Artifact]] = {s: {} for s in RECORD_SPLITS}
     for modality in cfg.modalities:
         for split, artifact in build_stream(cfg, modality, seed, store).items():
             records[split][modality] = artifact
-    gate = train_gate(cfg, seed, records["train"], store) if need_gate else None
-    return SeedArtifacts(records, gate)
+    gates = {e: train_gate(cfg, seed, records["train"], store, encoding=e) for e in gate_encodings}
+    return SeedArtifacts(records, gates)
 
 
-def paired_splits(
-    seed_artifacts: SeedArtifacts, splits: Sequence[str] = ("val", "test")
-) -> dict[str, PairedFrames]:
+def gate_encodings(ev: EvalConfig) -> list[str]:
+    """The encodings a gate is trained for: every evaluated encoding when ``gated`` is evaluated."""
+    return list(ev.encodings) if "gated" in ev.methods else []
+
+
+def paired_splits(seed_artifacts: SeedArtifacts, splits: Sequence[str] = SPLITS) -> dict[str, PairedFrames]:
     return {
         s: pair_records({m: read_records(a.path) for m, a in seed_artifacts.records[s].items()})
         for s in splits
@@ -233,30 +282,51 @@ def open_tracking(cfg: DictConfig, *, parent: bool = True) -> Tracking:
     return Tracking(uri, cfg.study, experiment_id, parent_id)
 
 
+def dataset_kind(cfg: DictConfig) -> str:
+    """``synthetic`` when the dataset root holds the synthetic generator's manifest, else ``real``."""
+    return "synthetic" if (Path(cfg.data.root).expanduser() / SYNTH_MANIFEST).is_file() else "real"
+
+
 def run_evaluation(
     cfg: DictConfig, job: EvalJob, seed_artifacts: SeedArtifacts, tracking: Tracking, splits=None
 ) -> str | None:
-    """Evaluate one job and log it as a child run; skipped (returns None) when an identical run exists."""
+    """Evaluate one job and log it as a child run. Its identity covers the experiment, the seed, the
+    full evaluation settings (:func:`eval_settings`), the input artifact keys and the evaluation
+    code's version; an identity with a FINISHED run is not evaluated again (returns None), and that
+    run is marked as requested now, so the report takes it as its cell's latest."""
     ev = eval_config(cfg)
-    theta = ev.theta_cls
-    tags = {**job.tags, "theta_cls": str(theta), "experiment": tracking.experiment, "git_sha": git_sha()}
-    inputs = seed_artifacts.input_keys(("val", "test"))
-    tags["identity"] = run_identity(tracking.experiment, tags, inputs)
-    if finished_run(tracking.uri, tracking.experiment_id, tags["identity"]):
-        log.info("evaluation %s exists, skipped", job)
+    settings = eval_settings(job, ev)
+    inputs = seed_artifacts.input_keys(SPLITS, job.encoding, job.method)
+    version = code_version()
+    identity = run_identity(tracking.experiment, job.seed, settings, inputs, version)
+    existing = finished_run(tracking.uri, tracking.experiment_id, identity)
+    if existing:
+        mark_requested(tracking.uri, existing)
+        log.info("evaluation %s exists (run %s), skipped", job, existing)
         return None
     splits = splits if splits is not None else paired_splits(seed_artifacts)
-    gate = load_gate(seed_artifacts.gate) if job.method == "gated" else None
+    gate = load_gate(seed_artifacts.gate(job.encoding)) if job.method == "gated" else None
     evaluation = evaluate_method(
         splits,
         job.method,
         lam=job.lam,
         encoding=job.encoding,
-        theta=theta,
+        theta=ev.theta_cls,
         gate=gate,
         acc_variant=ev.acc_variant,
+        stream_seconds={s: seed_artifacts.seconds_per_frame(s) for s in splits},
     )
-    params = {"eval": OmegaConf.to_container(cfg.eval, resolve=True), "inputs": inputs}
+    tags = {
+        **job.tags,
+        "theta_cls": str(ev.theta_cls),
+        "acc_variant": ev.acc_variant,
+        "experiment": tracking.experiment,
+        "dataset": dataset_kind(cfg),
+        "git_sha": git_sha(),
+        "code_version": version,
+        "identity": identity,
+    }
+    params = {"eval": {**settings, "code_version": version}, "inputs": inputs}
     return log_evaluation(
         tracking.uri,
         tracking.experiment_id,
@@ -274,7 +344,7 @@ def run_study(cfg: DictConfig, store: ArtifactStore, tracking: Tracking) -> Trac
     jobs = eval_jobs(cfg.seeds, ev)
     build_streams(cfg, store)
     for seed in cfg.seeds:
-        seed_artifacts = train_seed(cfg, int(seed), store, need_gate="gated" in ev.methods)
+        seed_artifacts = train_seed(cfg, int(seed), store, gate_encodings=gate_encodings(ev))
         splits = paired_splits(seed_artifacts)
         for job in (j for j in jobs if j.seed == seed):
             run_evaluation(cfg, job, seed_artifacts, tracking, splits)

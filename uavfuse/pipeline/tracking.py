@@ -2,11 +2,16 @@
 
 Always an explicit tracking URI (default ``sqlite:///<cwd>/mlflow.db``); the client API is used
 throughout (no process-global active run), so parallel jobs can log into one database. A run's
-*identity* hashes its experiment, identifying tags (seed, fusion, λ, θ mode, encoding) and inputs:
+*identity* (:func:`run_identity`) hashes everything that can change its numbers: the experiment, the
+seed, the full evaluation settings, the input artifact keys and the evaluation code's version.
 :func:`finished_run` finds an earlier FINISHED run with the same identity so a repeated job is
-skipped rather than counted twice. Schema of evaluation runs (the report's contract): tags
-``kind=eval``, ``seed``, ``fusion``, ``lambda``, ``theta_cls``, ``encoding``, ``experiment``,
-``git_sha``, ``identity``; metrics ``<split>/<name>``; CSV artifacts ``curves/…`` and ``tables/…``.
+skipped rather than counted twice; :func:`mark_requested` then stamps that run's ``requested_at``
+tag, so the report, which takes each table cell's most recently requested run, shows it again.
+Schema of evaluation runs (the report's contract): tags ``kind=eval``, ``seed``, ``fusion``,
+``lambda``, ``theta_cls``, ``encoding`` (the table cell), ``acc_variant``, ``dataset``
+(synthetic | real), ``experiment``, ``git_sha``, ``code_version``, ``identity``, ``requested_at``
+(ms since the epoch); params ``eval.*`` (the full evaluation settings) and ``inputs.*``; metrics
+``<split>/<name>``; CSV artifacts ``curves/…`` and ``tables/…``.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import hashlib
 import json
 import subprocess
 import tempfile
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -24,9 +30,9 @@ from mlflow.entities import Metric, Param, RunStatus
 from mlflow.tracking import MlflowClient
 from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
 
-from uavfuse.pipeline.evaluate import Evaluation
+from uavfuse.evaluation import Evaluation
 
-IDENTITY_TAGS = ("seed", "fusion", "lambda", "theta_cls", "encoding")
+REQUESTED_AT = "requested_at"
 _BATCH = 100
 
 
@@ -58,15 +64,29 @@ def ensure_experiment(tracking_uri: str, name: str, artifact_location: str | Pat
         return client.get_experiment_by_name(name).experiment_id
 
 
-def run_identity(experiment: str, tags: Mapping[str, Any], inputs: Mapping[str, str]) -> str:
-    """Hash of the experiment, the identifying tags and the artifact keys the run was computed from
-    (records, gate), so a retrained upstream gives a new identity while a repeated job does not."""
+def run_identity(
+    experiment: str, seed: int, settings: Mapping[str, Any], inputs: Mapping[str, str], code_version: str
+) -> str:
+    """Hash of the experiment, the seed, the full evaluation ``settings``, the artifact keys the run is
+    computed from (records, gate) and the evaluation code's version: a changed setting, a retrained
+    upstream or edited evaluation code gives a new identity, a repeated job does not."""
     payload = {
         "experiment": experiment,
-        "tags": {k: str(tags[k]) for k in IDENTITY_TAGS if k in tags},
+        "seed": int(seed),
+        "settings": dict(settings),
         "inputs": dict(inputs),
+        "code_version": code_version,
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def now_ms() -> int:
+    return int(time.time() * 1000)
+
+
+def mark_requested(tracking_uri: str, run_id: str) -> None:
+    """Stamp ``requested_at`` = now on a run a job asked for again (see module docs)."""
+    MlflowClient(tracking_uri).set_tag(run_id, REQUESTED_AT, str(now_ms()))
 
 
 def start_run(
@@ -113,7 +133,8 @@ def log_params(tracking_uri: str, run_id: str, params: Mapping[str, Any]) -> Non
 
 def log_metrics(tracking_uri: str, run_id: str, metrics: Mapping[str, float], step: int = 0) -> None:
     client = MlflowClient(tracking_uri)
-    entries = [Metric(k, float(v), 0, step) for k, v in metrics.items()]
+    stamp = now_ms()
+    entries = [Metric(k, float(v), stamp, step) for k, v in metrics.items()]
     for i in range(0, len(entries), 1000):
         client.log_batch(run_id, metrics=entries[i : i + 1000])
 
@@ -144,8 +165,16 @@ def log_evaluation(
     parent_run_id: str | None = None,
 ) -> str:
     """One FINISHED evaluation child run holding the evaluation's metrics, params and tables."""
-    name = f"eval-{tags.get('fusion')}-s{tags.get('seed')}-lam{tags.get('lambda')}"
-    all_tags = {"kind": "eval", **tags}
+    name = "-".join(
+        [
+            f"eval-{tags.get('fusion')}",
+            f"s{tags.get('seed')}",
+            f"lam{tags.get('lambda')}",
+            str(tags.get("encoding", "vacuous")),
+            f"theta-{tags.get('theta_cls', 'auto')}",
+        ]
+    )
+    all_tags = {"kind": "eval", **tags, REQUESTED_AT: str(now_ms())}
     if not evaluation.has_attributes:
         all_tags["attributes"] = "missing"
     run_id = start_run(tracking_uri, experiment_id, name, all_tags, parent_run_id)

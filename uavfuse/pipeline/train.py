@@ -46,7 +46,7 @@ from omegaconf.errors import OmegaConfBaseException
 from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
 from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict
 from uavfuse.errors import ConfigError
-from uavfuse.evidential import GateMLP
+from uavfuse.evidential import ENCODINGS, GateMLP
 from uavfuse.pipeline.artifacts import Artifact, ArtifactStore, artifact_key
 from uavfuse.pipeline.records import read_records
 from uavfuse.pipeline.tracking import default_tracking_uri, log_params
@@ -450,19 +450,20 @@ def _fit_gate(
     settings: Settings,
     seed: int,
     records: Mapping[str, Artifact],
+    encoding: str,
     workdir: Path,
     key: str,
     callbacks: Sequence[Callback],
 ) -> dict[str, Any]:
     gate_cfg = settings.train.gate
-    table = gate_training_table(read_records(records[RGB].path), read_records(records[IR].path))
+    table = gate_training_table(read_records(records[RGB].path), read_records(records[IR].path), encoding)
     data = gate_tensors(table)
     L.seed_everything(seed, workers=True, verbose=False)
     module = GateStage(gate_cfg)
     initial = float(gate_bce(module.gate, *data.tensors).detach())
-    tags = {"seed": seed, "stage": "gate", "artifact_key": key}
-    config = {"train": dataclasses.asdict(gate_cfg), "seed": seed}
-    logger = _logger(settings, workdir, f"gate-seed{seed}", tags, config)
+    tags = {"seed": seed, "stage": "gate", "encoding": encoding, "artifact_key": key}
+    config = {"train": dataclasses.asdict(gate_cfg), "seed": seed, "encoding": encoding}
+    logger = _logger(settings, workdir, f"gate-{encoding}-seed{seed}", tags, config)
     trainer = _trainer(
         settings,
         workdir,
@@ -498,9 +499,12 @@ def train_gate(
     records: Mapping[str, Artifact],
     store: ArtifactStore,
     *,
+    encoding: str = "vacuous",
     callbacks: Sequence[Callback] = (),
 ) -> Artifact:
-    """Train (or reuse) the gate on the train-split record artifacts ``{"visible": ..., "infrared": ...}``.
+    """Train (or reuse) the gate on the train-split record artifacts ``{"visible": ..., "infrared": ...}``,
+    from the streams' beliefs under ``encoding`` (the gate is applied under that encoding only; the
+    encoding is part of the artifact key).
 
     Payload ``weights.pt`` (GateMLP state_dict; meta ``result.gate`` = its constructor kwargs).
     """
@@ -515,13 +519,15 @@ def train_gate(
                 f"got modality {meta.get('modality')!r}, split {meta.get('split')!r}"
             )
     settings = parse_settings(cfg)
-    config = {"train": dataclasses.asdict(settings.train.gate), "seed": seed}
+    if encoding not in ENCODINGS:
+        raise ConfigError(f"unknown opinion encoding {encoding!r} for the gate; expected one of {ENCODINGS}")
+    config = {"train": dataclasses.asdict(settings.train.gate), "seed": seed, "encoding": encoding}
     up = {f"records_{m}": records[m].key for m in (RGB, IR)}
     key = artifact_key("gate", config, up)
     artifact, _ = store.get_or_build(
         "gate",
         config,
-        lambda workdir: _fit_gate(settings, seed, records, workdir, key, callbacks),
+        lambda workdir: _fit_gate(settings, seed, records, encoding, workdir, key, callbacks),
         upstream=up,
     )
     return artifact

@@ -2,9 +2,10 @@
 
 Layout of the output folder::
 
-    report.md            every table, figure links, the missing/failed and duplicate-run sections
+    report.md            every table, figure links, the missing/failed and superseded-run sections
     missing_runs.csv     expected-but-absent and not-FINISHED runs (collect.missing_runs)
-    duplicates.csv       FINISHED runs superseded by a newer run of the same identity
+    superseded_runs.csv  FINISHED runs not counted: their table cell has a more recently requested run
+    vs_study.{md,csv}    the study's headline numbers beside ours (same metric, split and method)
     tables/<key>.{csv,md,tex}
     figures/<name>.png
 
@@ -28,12 +29,13 @@ import pandas as pd
 
 from . import figures as fig
 from . import tables as tab
+from .collect import CELL as CELL_COLUMNS
 from .collect import (
     DEFAULT_ENCODING,
     DEFAULT_LAMBDA,
     DEFAULT_THETA,
-    IDENTITY,
     StudyRuns,
+    canonical,
     collect_runs,
     fetch_csvs,
     missing_runs,
@@ -41,6 +43,7 @@ from .collect import (
     stack_csvs,
 )
 from .render import to_markdown, write_table
+from .study_reference import headline_numbers
 
 
 @dataclass(frozen=True)
@@ -53,7 +56,7 @@ class ReportResult:
     report: Path
     logged_to: str | None
     missing: pd.DataFrame
-    duplicates: pd.DataFrame
+    superseded: pd.DataFrame
     tables: tuple[str, ...]
     figures: tuple[Path, ...]
     skipped: dict[str, str] = field(default_factory=dict)
@@ -88,9 +91,9 @@ _FIGURES = (
         fig.sparsification_figure,
     ),
     _FigureSpec(
-        "reliability_test",
-        "Reliability diagrams (test)",
-        "curves/reliability_test.csv",
+        "reliability_val",
+        "Reliability diagrams (val)",
+        "curves/reliability_val.csv",
         ("bin_lo", "bin_hi", "confidence", "accuracy", "count"),
         None,
         fig.reliability_figure,
@@ -113,7 +116,7 @@ _FIGURES = (
     ),
 )
 ATTRIBUTE_COLUMNS = ("sequences", "frames", "acc", "ece", "rho_u_iou", "mean_u")
-SIZE_COLUMNS = ("size_lo", "size_hi", "frames", "failures", "ovl", "auroc")
+SIZE_COLUMNS = tab.SIZE_VALUES
 
 
 def _figures(study: StudyRuns, runs: pd.DataFrame, folder: Path) -> tuple[list[tuple[str, str, str]], dict]:
@@ -139,9 +142,26 @@ def _figures(study: StudyRuns, runs: pd.DataFrame, folder: Path) -> tuple[list[t
     return lines, skipped
 
 
+def acc_variant_of(runs: pd.DataFrame) -> str:
+    """The Acc variant of ``runs`` (their ``acc_variant`` tag): one name, ``mixed (…)`` or ``unknown``."""
+    names = sorted(set(runs["acc_variant"]) - {""}) if len(runs) else []
+    return names[0] if len(names) == 1 else f"mixed ({', '.join(names)})" if names else "unknown"
+
+
+def _encoding_metrics(study: StudyRuns, selection) -> pd.DataFrame:
+    """Metrics of the counted runs at the selection's θ and λ, under every encoding."""
+    evals = study.evals
+    lam = evals["fusion"].map(selection.lambdas).fillna(canonical("lambda", DEFAULT_LAMBDA))
+    ids = evals.loc[
+        evals["counted"] & (evals["theta_cls"] == selection.theta_cls) & (evals["lambda"] == lam), "run_id"
+    ]
+    return study.metrics[study.metrics["run_id"].isin(ids)]
+
+
 def _tables(study: StudyRuns, selection) -> list[tab.Table]:
     runs = selection.runs
     metrics = selection.metrics(study)
+    variant = acc_variant_of(runs)
     attr_runs = runs[runs["fusion"].isin(tab.ATTRIBUTE_METHODS) & (runs["attributes"] != "missing")]
     attributes = fetch_csvs(
         study, attr_runs, "tables/attributes_test.csv", required=ATTRIBUTE_COLUMNS, index_col=0
@@ -155,17 +175,52 @@ def _tables(study: StudyRuns, selection) -> list[tab.Table]:
         & (evals["theta_cls"] == selection.theta_cls),
         "run_id",
     ]
+    setting = f"λ = 1, encoding {selection.encoding or '—'}"
     return [
-        tab.detection_table(metrics),
+        tab.detection_table(metrics, variant, setting),
         tab.conflict_table(metrics),
         tab.presence_table(metrics),
         tab.theta_table(metrics),
         tab.failure_table(metrics),
-        tab.attribute_table(stack_csvs(attributes, runs)),
-        tab.efficiency_table(study.bench, study.bench_tags),
+        tab.attribute_table(stack_csvs(attributes, runs), variant),
+        tab.efficiency_table(study.bench, study.bench_tags, metrics),
         tab.sigma2_size_table(stack_csvs(sizes, runs)),
-        tab.lambda_table(study.metrics[study.metrics["run_id"].isin(sweep_ids)]),
+        tab.lambda_table(study.metrics[study.metrics["run_id"].isin(sweep_ids)], variant),
+        tab.encoding_table(_encoding_metrics(study, selection), variant),
     ]
+
+
+SYNTHETIC_HEADING = "synthetic stand-in: the shape is comparable, the absolute values are not"
+
+
+def vs_study(study: StudyRuns, selection) -> tuple[pd.DataFrame, str]:
+    """The study's headline numbers beside ours (mean ± std over seeds of the selected runs, the same
+    metric, split and method) with ``difference = ours − study``; and its Markdown page."""
+    published = pd.DataFrame(headline_numbers())
+    ours = tab.aggregate(selection.metrics(study), ["split", "fusion", "metric"]).rename(
+        columns={"fusion": "method", "mean": "ours", "std": "ours_std", "n": "seeds"}
+    )
+    table = published.merge(ours[["split", "method", "metric", "ours", "ours_std", "seeds"]], how="left")
+    table["seeds"] = table["seeds"].fillna(0).astype(int)
+    table["difference"] = table["ours"] - table["study"]
+    synthetic = (selection.runs["dataset"] == "synthetic").any() if len(selection.runs) else False
+    heading = SYNTHETIC_HEADING if synthetic else "the Anti-UAV RGB-T benchmark, as in the study"
+    lines = [
+        f"# {study.experiment} beside the study — {heading}",
+        "",
+        f"Ours: mean ± std over seeds ({selection.encoding or '—'} encoding, λ = 1, θ_cls "
+        f"{selection.theta_cls or '—'}, Acc variant: {acc_variant_of(selection.runs)}); study: the "
+        "published mean (seeds 0–2, real data; Table 7 on an NVIDIA A100). difference = ours − study.",
+        "",
+        "| table | split | method | metric | study | ours | difference |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in table.itertuples(index=False):
+        mine = "—" if r.seeds == 0 else f"{r.ours:.4g} ± {r.ours_std:.2g}" if r.seeds > 1 else f"{r.ours:.4g}"
+        diff = "—" if r.seeds == 0 else f"{r.difference:+.4g}"
+        name = tab.DISPLAY.get(r.method, r.method)
+        lines.append(f"| {r.table} | {r.split} | {name} | {r.metric} | {r.study:.4g} | {mine} | {diff} |")
+    return table, "\n".join(lines) + "\n"
 
 
 def _md_frame(frame: pd.DataFrame) -> str:
@@ -187,7 +242,8 @@ def _header(study: StudyRuns, selection, parent: str | None) -> str:
         "",
         f"- Tracking URI: `{study.tracking_uri}`; experiment id {study.experiment_id}",
         f"- Generated: {datetime.now(UTC).strftime('%Y-%m-%d %H:%M:%S')} UTC",
-        f"- Eval runs: {len(evals)} logged, {len(counted)} counted (FINISHED, newest per identity), "
+        f"- Eval runs: {len(evals)} logged, {len(counted)} counted "
+        "(FINISHED, the most recently requested per table cell), "
         f"{len(used)} used in the tables; seeds used: {sorted(set(used['seed'].tolist()))}",
         f"- Selection for tables 1–6, 8 and the figures: encoding={selection.encoding or '—'}, "
         f"θ_cls={selection.theta_cls or '—'}; {lambdas or 'no runs'}",
@@ -212,16 +268,18 @@ def _missing_section(missing: pd.DataFrame, expected) -> str:
     )
 
 
-def _duplicate_section(study: StudyRuns) -> str:
-    text = "## Duplicate runs\n\n"
-    dup = study.duplicates
+def _superseded_section(study: StudyRuns) -> str:
+    text = "## Superseded runs\n\n"
+    old = study.superseded
     bench_runs = int(study.bench_tags.get("bench_runs", "0") or 0)
-    if dup.empty and bench_runs <= 1:
+    if old.empty and bench_runs <= 1:
         return text + "None.\n"
-    if not dup.empty:
+    if not old.empty:
+        shown = old[[*CELL_COLUMNS, "run_id", "kept_run_id", "changed"]]
         text += (
-            f"{len(dup)} FINISHED run(s) share the identity ({', '.join(IDENTITY)}) of a newer run and are "
-            "not counted; only the newest counts (`duplicates.csv`):\n\n" + _md_frame(dup)
+            f"{len(old)} FINISHED run(s) are not counted: their table cell ({', '.join(CELL_COLUMNS)}) has a "
+            "more recently requested run, whose numbers the tables use; `changed` says what differs "
+            "(`superseded_runs.csv`):\n\n" + _md_frame(shown)
         )
     if bench_runs > 1:
         text += (
@@ -268,11 +326,14 @@ def build_report(
             write_table(table, tmp / "tables")
         figure_lines, skipped = _figures(study, selection.runs, tmp / "figures")
         missing.to_csv(tmp / "missing_runs.csv", index=False)
-        study.duplicates.to_csv(tmp / "duplicates.csv", index=False)
+        study.superseded.to_csv(tmp / "superseded_runs.csv", index=False)
+        comparison, comparison_md = vs_study(study, selection)
+        comparison.to_csv(tmp / "vs_study.csv", index=False)
+        (tmp / "vs_study.md").write_text(comparison_md, encoding="utf-8")
         parts = [
             _header(study, selection, parent),
             _missing_section(missing, expected),
-            _duplicate_section(study),
+            _superseded_section(study),
         ]
         parts.append("## Tables\n")
         for table in tables:
@@ -292,7 +353,7 @@ def build_report(
         report=out / "report.md",
         logged_to=parent,
         missing=missing,
-        duplicates=study.duplicates,
+        superseded=study.superseded,
         tables=tuple(t.key for t in tables),
         figures=tuple(sorted((out / "figures").glob("*.png"))),
         skipped=skipped,

@@ -9,10 +9,12 @@ Conventions fixed here:
 - Tags are normalised before comparison: ``seed`` → int (required on eval runs); ``lambda`` →
   ``repr(float)`` so "1" and "1.0" are one value ("" when absent); ``theta_cls`` → "auto" or
   ``repr(float)``; ``fusion`` and ``encoding`` lower-case ("" when absent).
-- The identity of an eval run is :data:`IDENTITY` (seed, fusion, lambda, theta_cls, encoding).
-  ``git_sha`` is deliberately not part of it: a rerun of the same cell with newer code replaces the
-  older run instead of counting as a further seed. Among FINISHED runs of one identity only the newest
-  (by start time) counts; the others are listed in :attr:`StudyRuns.duplicates` with both git shas.
+- A table cell is :data:`CELL` (seed, fusion, lambda, theta_cls, encoding; the split is a metric
+  prefix). Several FINISHED runs of one cell differ in their identity (an evaluation setting such
+  as the Acc variant, the inputs or the evaluation code changed, or the same job ran twice): the
+  cell counts only its most recently requested run (tag ``requested_at``, else the start time), so
+  the numbers of one table cell always come from one identity and never mix. The others are listed
+  in :attr:`StudyRuns.superseded` with what differs from the counted run.
 - Runs that are not FINISHED (FAILED, KILLED, RUNNING, SCHEDULED) never count.
 """
 
@@ -28,13 +30,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mlflow
+import numpy as np
 import pandas as pd
 from mlflow.artifacts import download_artifacts
 from mlflow.exceptions import MlflowException
 
 from uavfuse.errors import ConfigError, DatasetError
 
-IDENTITY = ("seed", "fusion", "lambda", "theta_cls", "encoding")
+CELL = ("seed", "fusion", "lambda", "theta_cls", "encoding")
+RUN_COLUMNS = ("identity", "acc_variant", "code_version", "dataset", "git_sha")
 SPLITS = ("val", "test")
 METHODS = ("ir", "rgb", "abf", "dbf", "dbf_doc", "naive", "gated", "dms")
 DEFAULT_LAMBDA = 1.0
@@ -64,10 +68,13 @@ def canonical(key: str, value) -> str | int:
 class StudyRuns:
     """Every run of one experiment.
 
-    ``evals``: one row per eval run (any status) with run_id, status, start_time, artifact_uri,
-    git_sha, attributes (tag, "" when absent), the :data:`IDENTITY` columns and ``counted`` (bool).
-    ``metrics``: tidy metrics of the counted eval runs — run_id, IDENTITY, split, metric, value.
-    ``duplicates``: superseded FINISHED eval runs — IDENTITY, run_id, git_sha, kept_run_id, kept_git_sha.
+    ``evals``: one row per eval run (any status) with run_id, status, start_time, requested_at,
+    artifact_uri, attributes and :data:`RUN_COLUMNS` (tags, "" when absent), ``params`` (dict of the
+    run's ``eval.*`` and ``inputs.*`` params), the :data:`CELL` columns and ``counted`` (bool).
+    ``metrics``: tidy metrics of the counted eval runs — run_id, CELL, split, metric, value.
+    ``superseded``: FINISHED eval runs not counted — CELL, run_id, identity, acc_variant,
+    code_version, git_sha, the same of the counted run (``kept_…``) and ``changed`` (the settings,
+    inputs or code version that differ, "" for a repeat of the same identity).
     ``bench``: tidy metrics of the newest FINISHED bench run (method, metric, value; method "" for
     the run-level scalars) or None; ``bench_tags`` its device / input_hw / run_id.
     ``parent_run_id``: the newest ``kind=study`` run, or None.
@@ -78,7 +85,7 @@ class StudyRuns:
     experiment_id: str
     evals: pd.DataFrame
     metrics: pd.DataFrame
-    duplicates: pd.DataFrame
+    superseded: pd.DataFrame
     bench: pd.DataFrame | None
     bench_tags: dict[str, str]
     parent_run_id: str | None
@@ -120,18 +127,36 @@ def _tag(frame: pd.DataFrame, name: str) -> pd.Series:
     return frame[column].astype(object).where(frame[column].notna(), "")
 
 
+def _params(runs: pd.DataFrame) -> list[dict[str, str]]:
+    columns = [c for c in runs.columns if c.startswith(("params.eval.", "params.inputs."))]
+    return [
+        {c[len("params.") :]: v for c, v in zip(columns, row, strict=True) if isinstance(v, str)}
+        for row in runs[columns].itertuples(index=False)
+    ]
+
+
+def _requested_at(runs: pd.DataFrame) -> pd.Series:
+    """``requested_at`` tag (ms) where set, else the start time in ms."""
+    start = pd.to_datetime(runs["start_time"], utc=True)
+    start_ms = (start - pd.Timestamp(0, tz="UTC")) // pd.Timedelta(milliseconds=1)
+    tag = pd.to_numeric(_tag(runs, "requested_at").replace("", np.nan), errors="coerce")
+    return tag.fillna(start_ms).astype("int64")
+
+
 def _eval_table(runs: pd.DataFrame) -> pd.DataFrame:
     table = pd.DataFrame(
         {
             "run_id": runs["run_id"],
             "status": runs["status"],
             "start_time": runs["start_time"],
+            "requested_at": _requested_at(runs) if len(runs) else pd.Series(dtype="int64"),
             "artifact_uri": runs["artifact_uri"],
-            "git_sha": _tag(runs, "git_sha"),
             "attributes": _tag(runs, "attributes"),
+            **{name: _tag(runs, name) for name in RUN_COLUMNS},
         }
     )
-    for key in IDENTITY:
+    table["params"] = pd.Series(_params(runs), index=runs.index, dtype=object)
+    for key in CELL:
         values = []
         for run_id, raw in zip(runs["run_id"], _tag(runs, key), strict=True):
             if key == "seed" and raw == "":
@@ -142,34 +167,67 @@ def _eval_table(runs: pd.DataFrame) -> pd.DataFrame:
                 raise ConfigError(f"eval run {run_id}: {err}") from err
         table[key] = pd.Series(values, index=runs.index, dtype=object)
     table["seed"] = table["seed"].astype(int)
-    table = table.sort_values(["start_time", "run_id"], ascending=False, kind="stable")
+    table = table.sort_values(["requested_at", "start_time", "run_id"], ascending=False, kind="stable")
     finished = table["status"] == "FINISHED"
-    newest = ~table[finished].duplicated(list(IDENTITY), keep="first")
+    newest = ~table[finished].duplicated(list(CELL), keep="first")
     table["counted"] = False
     table.loc[newest[newest].index, "counted"] = True
     return table.reset_index(drop=True)
 
 
-def _duplicates(evals: pd.DataFrame) -> pd.DataFrame:
+def _changed(run: pd.Series, kept: pd.Series) -> str:
+    """The params and code version by which a superseded run differs from the counted one."""
+    a, b = run["params"], kept["params"]
+    keys = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k) and k != "eval.code_version")
+    parts = [f"{k}: {a.get(k, '—')} → {b.get(k, '—')}" for k in keys]
+    if run["code_version"] != kept["code_version"]:
+        parts.append(f"code_version: {run['code_version'] or '—'} → {kept['code_version'] or '—'}")
+    return "; ".join(parts)
+
+
+SUPERSEDED_COLUMNS = [
+    *CELL,
+    "run_id",
+    "identity",
+    "acc_variant",
+    "code_version",
+    "git_sha",
+    "kept_run_id",
+    "kept_identity",
+    "kept_acc_variant",
+    "kept_code_version",
+    "kept_git_sha",
+    "changed",
+]
+
+
+def _superseded(evals: pd.DataFrame) -> pd.DataFrame:
     finished = evals[evals["status"] == "FINISHED"]
-    kept = finished[finished["counted"]].set_index(list(IDENTITY))[["run_id", "git_sha"]]
-    extra = finished[~finished["counted"]]
-    columns = [*IDENTITY, "run_id", "git_sha", "kept_run_id", "kept_git_sha"]
-    if extra.empty:
-        return pd.DataFrame(columns=columns)
-    joined = extra.join(kept.add_prefix("kept_"), on=list(IDENTITY))
-    return joined[columns].reset_index(drop=True)
+    kept = finished[finished["counted"]].set_index(list(CELL))
+    rows = []
+    for _, run in finished[~finished["counted"]].iterrows():
+        winner = kept.loc[tuple(run[list(CELL)])]
+        rows.append(
+            {
+                **{k: run[k] for k in CELL},
+                **{k: run[k] for k in ("run_id", "identity", "acc_variant", "code_version", "git_sha")},
+                "kept_run_id": winner["run_id"],
+                **{f"kept_{k}": winner[k] for k in ("identity", "acc_variant", "code_version", "git_sha")},
+                "changed": _changed(run, winner),
+            }
+        )
+    return pd.DataFrame(rows, columns=SUPERSEDED_COLUMNS)
 
 
 def _tidy_metrics(runs: pd.DataFrame, evals: pd.DataFrame) -> pd.DataFrame:
-    counted = evals.loc[evals["counted"], ["run_id", *IDENTITY]]
+    counted = evals.loc[evals["counted"], ["run_id", *CELL]]
     columns = [c for c in runs.columns if c.startswith("metrics.") and c[8:].split("/", 1)[0] in SPLITS]
     wide = runs.loc[runs["run_id"].isin(counted["run_id"]), ["run_id", *columns]]
     long = wide.melt(id_vars="run_id", var_name="name", value_name="value").dropna(subset=["value"])
     parts = long["name"].astype(str).str.extract(r"^metrics\.([^/]+)/(.+)$")
     long = long.assign(split=parts[0], metric=parts[1]).drop(columns="name")
     out = counted.merge(long, on="run_id", how="inner")
-    return out[["run_id", *IDENTITY, "split", "metric", "value"]].reset_index(drop=True)
+    return out[["run_id", *CELL, "split", "metric", "value"]].reset_index(drop=True)
 
 
 def _bench(runs: pd.DataFrame) -> tuple[pd.DataFrame | None, dict[str, str]]:
@@ -213,7 +271,7 @@ def collect_runs(tracking_uri: str, experiment: str) -> StudyRuns:
         experiment_id=str(found.experiment_id),
         evals=evals,
         metrics=_tidy_metrics(runs, evals),
-        duplicates=_duplicates(evals),
+        superseded=_superseded(evals),
         bench=bench,
         bench_tags=bench_tags,
         parent_run_id=str(study["run_id"].iloc[0]) if len(study) else None,
@@ -275,23 +333,23 @@ def select_runs(
 
 def missing_runs(study: StudyRuns, expected: Sequence[Mapping[str, object]] | None) -> pd.DataFrame:
     """Expected runs with no FINISHED run, and every non-FINISHED eval run whose identity has no
-    FINISHED run. Columns IDENTITY (expected keys not given are ""), status ("missing" or the MLflow
+    FINISHED run. Columns CELL (expected keys not given are ""), status ("missing" or the MLflow
     status of the newest matching run), run_id ("" when missing)."""
     evals = study.evals
     done = evals[evals["status"] == "FINISHED"]
     rows: list[dict] = []
     listed: set[str] = set()
     for spec in expected or ():
-        unknown = set(spec) - set(IDENTITY)
+        unknown = set(spec) - set(CELL)
         if unknown:
-            raise ConfigError(f"expected run {dict(spec)} has keys {sorted(unknown)}; allowed: {IDENTITY}")
+            raise ConfigError(f"expected run {dict(spec)} has keys {sorted(unknown)}; allowed: {CELL}")
         want = {k: canonical(k, v) for k, v in spec.items()}
         match = pd.Series(True, index=evals.index)
         for key, value in want.items():
             match &= evals[key] == value
         if (match & (evals["status"] == "FINISHED")).any():
             continue
-        row = {key: want.get(key, "") for key in IDENTITY}
+        row = {key: want.get(key, "") for key in CELL}
         others = evals[match]
         if others.empty:
             rows.append({**row, "status": "missing", "run_id": ""})
@@ -299,12 +357,12 @@ def missing_runs(study: StudyRuns, expected: Sequence[Mapping[str, object]] | No
             first = others.iloc[0]
             rows.append({**row, "status": first["status"], "run_id": first["run_id"]})
             listed.update(others["run_id"])
-    finished_ids = set(map(tuple, done[list(IDENTITY)].to_numpy().tolist()))
+    finished_ids = set(map(tuple, done[list(CELL)].to_numpy().tolist()))
     for _, run in evals[evals["status"] != "FINISHED"].iterrows():
-        if run["run_id"] in listed or tuple(run[list(IDENTITY)]) in finished_ids:
+        if run["run_id"] in listed or tuple(run[list(CELL)]) in finished_ids:
             continue
-        rows.append({**{k: run[k] for k in IDENTITY}, "status": run["status"], "run_id": run["run_id"]})
-    return pd.DataFrame(rows, columns=[*IDENTITY, "status", "run_id"])
+        rows.append({**{k: run[k] for k in CELL}, "status": run["status"], "run_id": run["run_id"]})
+    return pd.DataFrame(rows, columns=[*CELL, "status", "run_id"])
 
 
 def fetch_csvs(

@@ -1,22 +1,33 @@
 """Decisions and metrics of one method on one split (DESIGN.md §3–§4), vectorised over frames.
 
-Ground truth of a fused output: the target is present on a paired frame iff it is present in either
-modality. An emitted box is scored against the GT of the modality it came from (its own pixels); if
-that modality marks the target absent, its IoU is 0. Conventions fixed here:
+Ground truth (the study's protocol):
+
+- A single-stream method (``ir``, ``rgb``) is scored against its own modality's labels only: the
+  target is present iff that modality marks it present, as the study runs each stream on its own.
+- A fused method: present on a paired frame iff present in either modality. An emitted box is scored
+  against the GT of the modality it came from (its own pixels); if that modality marks the target
+  absent, its IoU is 0.
+
+Both rules are one: present iff present in any modality the method reads (``MethodOutput.modalities``).
+Conventions fixed here:
 
 - AP@0.5 / mAP rank every frame's candidate box (the DMS box, gate or not) by the method's score;
   a candidate on a frame whose source GT is absent is a false positive; the number of GT is the
-  number of fused-present frames. AP therefore does not depend on θ_cls.
+  number of present frames. AP therefore does not depend on θ_cls.
 - mIoU, Acc, AUSE use the boxes the gate emits at θ_cls. AUSE_σ sparsifies 1 − IoU by σ̂² of the
-  emitted box over emitted, fused-present frames.
+  emitted box over emitted, present frames.
 - Presence is decided from the opinion alone (IoU-free): predicted present iff b(uav) > b(bg) and
-  the gate signal < θ_cls. ECE is top-label over [P(uav), P(bg)] against fused presence;
-  classification-failure AUROC ranks u by presence misclassification (argmax b ≠ presence).
-- Failure detection: on fused-present frames with a candidate box and b(uav) > b(bg), failure =
+  the gate signal < θ_cls. ECE (:func:`belief_calibration`) is top-label over the projected
+  probability with the predicted class given by the same class condition b(uav) > b(bg), so a tie
+  (the vacuous opinion of a frame without detection) predicts background, as presence does; the
+  θ gate is not part of ECE (it measures the belief). Classification-failure AUROC ranks u by
+  presence misclassification (b(uav) > b(bg) ≠ presence).
+- Failure detection: on present frames with a candidate box and b(uav) > b(bg), failure =
   IoU < 0.5; AUROC of u and of σ̂².
 - θ_cls calibration: the grid {0.05, …, 0.95}; the θ with the highest val Acc wins, ties going to
-  the largest θ (the most permissive gate). The gate is *inert* at θ when it rejects none of the
-  gate-eligible frames (a box, b(uav) > b(bg)).
+  the largest θ (the most permissive gate). Gate-eligible frames have a box and b(uav) > b(bg); the
+  gate is *active at θ* when it rejects one of them (signal ≥ θ), and *active over the grid* when it
+  does so at some θ of the grid, i.e. when the largest signal reaches the grid's smallest θ.
 """
 
 from __future__ import annotations
@@ -27,12 +38,13 @@ import numpy as np
 
 from uavfuse.metrics import (
     COCO_IOU_THRESHOLDS,
+    CalibrationResult,
     antiuav_acc_from_iou,
     auroc,
     average_precision_from_iou,
+    calibration_from_confidence,
     presence_scores,
     sparsification,
-    top_label_calibration,
 )
 from uavfuse.metrics.boxes import iou_xywh
 from uavfuse.pipeline.methods import MethodOutput
@@ -44,9 +56,10 @@ FAILURE_IOU = 0.5
 
 @dataclass(frozen=True)
 class Scored:
-    """Per-frame ground truth of a method's output. present bool[N] (either modality);
-    source_present bool[N] (GT of the box's modality); iou float64[N] of the candidate box (0 when
-    none or when the source modality marks the target absent)."""
+    """Per-frame ground truth of a method's output. present bool[N] (in any modality the method
+    reads, see module docs); source_present bool[N] (a candidate box whose modality marks the target
+    present); iou float64[N] of the candidate box (0 when none or when its modality marks the target
+    absent)."""
 
     present: np.ndarray
     source_present: np.ndarray
@@ -54,9 +67,10 @@ class Scored:
 
 
 def score_candidates(out: MethodOutput, paired: PairedFrames) -> Scored:
-    """IoU of each frame's candidate box against the GT of the modality it came from."""
+    """Presence under the method's protocol, and the IoU of each frame's candidate box against the GT
+    of the modality it came from."""
     streams = [paired.stream(m) for m in out.modalities]
-    present = np.logical_or.reduce([paired.stream(m).gt_exist for m in paired.streams])
+    present = np.logical_or.reduce([s.gt_exist for s in streams])
     exist = np.stack([s.gt_exist for s in streams], axis=1)
     gt = np.stack([s.gt_box for s in streams], axis=1)
     rows = np.arange(len(out.source))
@@ -87,6 +101,16 @@ def calibrate_theta(
     curve = np.array([np.nanmean(acc_per_sequence(out, scored, paired, t, variant)) for t in THETA_GRID])
     best = len(curve) - 1 - int(np.nanargmax(curve[::-1]))
     return float(THETA_GRID[best]), curve
+
+
+def belief_calibration(out: MethodOutput, present: np.ndarray, frames=None) -> CalibrationResult:
+    """Top-label calibration of the method's projected probability against ``present`` (bool[N]) on
+    ``frames`` (mask or index; default all): the predicted class is uav iff b(uav) > b(bg)."""
+    rows = slice(None) if frames is None else frames
+    says_uav = out.says_uav[rows]
+    projected = out.projected[rows]
+    confidence = np.where(says_uav, projected[:, 0], projected[:, 1])
+    return calibration_from_confidence(confidence, says_uav == present[rows])
 
 
 def split_metrics(
@@ -124,10 +148,7 @@ def split_metrics(
         specificity=pres.specificity,
         balanced_accuracy=pres.balanced_accuracy,
     )
-    projected = np.stack(
-        [out.belief[:, 0] + out.uncertainty / 2, out.belief[:, 1] + out.uncertainty / 2], axis=1
-    )
-    metrics["ece"] = top_label_calibration(projected, np.where(present, 0, 1)).ece
+    metrics["ece"] = belief_calibration(out, present).ece
     metrics["auroc_cls"] = auroc(out.uncertainty, out.says_uav != present)
     eligible = present & cand & out.says_uav
     failure = scored.iou[eligible] < FAILURE_IOU
@@ -138,5 +159,6 @@ def split_metrics(
     metrics["gate_median_signal"] = float(np.median(signal)) if signal.size else float("nan")
     metrics["gate_max_signal"] = float(signal.max()) if signal.size else float("nan")
     metrics["gate_active"] = float(bool((signal >= theta).any()))
+    metrics["gate_active_grid"] = float(bool((signal >= min(THETA_GRID)).any()))
     metrics["theta_cls"] = float(theta)
     return metrics
