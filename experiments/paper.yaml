@@ -16,6 +16,7 @@ data:
   num_workers: 16
 eval:
   lambdas: [0.25, 0.5, 1.0, 2.0, 4.0]
+  encodings: [vacuous, objectness]
 bench:
   batch_size: 32
 
