@@ -4,6 +4,7 @@ One tiny synthetic split and one artifact store are shared by every test here, s
 (in the main job) and the sweeps that follow must reuse it.
 """
 
+import json
 import multiprocessing as mp
 import sys
 
@@ -68,7 +69,9 @@ def test_main_job_writes_every_table_and_figure(main_job, capsys):
     ):
         for ext in ("csv", "md", "tex"):
             assert (report / "tables" / f"{key}.{ext}").is_file(), (key, ext)
-    assert (report / "report.md").is_file()
+    for name in ("report.md", "vs_study.md", "vs_study.csv", "superseded_runs.csv", "missing_runs.csv"):
+        assert (report / name).is_file(), name
+    assert "synthetic stand-in" in (report / "vs_study.md").read_text().splitlines()[0]
     assert any((report / "figures").glob("*.png"))
     detection = pd.read_csv(report / "tables" / "tab1_detection.csv")
     assert len(detection) > 0
@@ -84,6 +87,47 @@ def test_rerunning_the_main_job_trains_and_counts_nothing_twice(main_job):
     uavfuse("run", "experiment=smoke", "bench.enabled=false")
     assert artifact_dirs(main_job) == before
     assert len(runs(main_job, "smoke")) == 2 * 8
+
+
+def caption_variant(root, study="smoke") -> str:
+    text = (root / "reports" / study / "tables" / "tab1_detection.md").read_text()
+    return text.split("Acc variant: ", 1)[1].split(".", 1)[0]
+
+
+def test_a_changed_evaluation_setting_re_evaluates_and_the_report_follows(main_job):
+    before = artifact_dirs(main_job)
+    uavfuse("run", "experiment=smoke", "eval.acc_variant=edtc", "bench.enabled=false")
+    evals = runs(main_job, "smoke")
+    assert len(evals) == 2 * 2 * 8 and artifact_dirs(main_job) == before  # re-evaluated, not retrained
+    assert set(evals["params.eval.acc_variant"]) == {"antiuav", "edtc"}
+    assert caption_variant(main_job) == "edtc"
+    superseded = pd.read_csv(main_job / "reports" / "smoke" / "superseded_runs.csv")
+    assert len(superseded) == 16 and set(superseded["changed"]) == {"eval.acc_variant: antiuav → edtc"}
+    # asking for the antiuav evaluations again reuses their runs, and the report shows them again
+    uavfuse("run", "experiment=smoke", "bench.enabled=false")
+    assert len(runs(main_job, "smoke")) == 32 and caption_variant(main_job) == "antiuav"
+
+
+def test_new_evaluation_code_re_evaluates(main_job, monkeypatch):
+    import uavfuse.pipeline.study as study
+
+    monkeypatch.setattr(study, "code_version", lambda: "touched")
+    uavfuse("run", "experiment=smoke", "eval.methods=[abf]", "bench.enabled=false", "report.enabled=false")
+    touched = runs(main_job, "smoke").query("`tags.code_version` == 'touched'")
+    assert len(touched) == 2 and set(touched["params.eval.code_version"]) == {"touched"}
+
+
+def test_the_gate_is_trained_per_encoding(main_job):
+    gates = lambda: sorted((main_job / "artifacts" / "gate").glob("*/meta.json"))  # noqa: E731
+    before = gates()
+    uavfuse(
+        "run", "experiment=smoke", "eval.methods=[gated]", "eval.encodings=[objectness]",
+        "bench.enabled=false", "report.enabled=false",
+    )  # fmt: skip
+    new = [p for p in gates() if p not in before]
+    assert len(new) == 2 and {json.loads(p.read_text())["config"]["encoding"] for p in new} == {"objectness"}
+    objectness = runs(main_job, "smoke").query("`tags.encoding` == 'objectness'")
+    assert len(objectness) == 2 and set(objectness["tags.fusion"]) == {"gated"}
 
 
 def test_smoke_sweep_children_mean_std_and_idempotent_rerun(main_job):

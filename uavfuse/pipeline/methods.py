@@ -17,6 +17,7 @@ moves (1 − o)·b_uav into background belief on each stream's detected frames b
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -65,7 +66,7 @@ class MethodOutput:
         """The class condition b(uav) > b(bg)."""
         return self.belief[:, 0] > self.belief[:, 1]
 
-    @property
+    @functools.cached_property
     def projected(self) -> np.ndarray:
         """float64[N, 2]: the projected probability P = b + u / K of the method's opinion."""
         opinion = Opinion(torch.from_numpy(self.belief), torch.from_numpy(self.uncertainty))

@@ -252,6 +252,15 @@ def _header(study: StudyRuns, selection, parent: str | None) -> str:
     ]
     if len(shas) > 1:
         lines.append("- **Warning:** the runs used come from more than one git sha.")
+    variant = acc_variant_of(used)
+    lines.append(f"- Acc variant of the runs used: {variant}")
+    if variant.startswith("mixed"):
+        lines.append("- **Warning:** the runs used mix Acc variants; rerun every method with one variant.")
+    versions = sorted(set(used["code_version"]) - {""})
+    if len(versions) > 1:
+        lines.append(
+            f"- **Warning:** the runs used come from {len(versions)} versions of the evaluation code."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -275,7 +284,9 @@ def _superseded_section(study: StudyRuns) -> str:
     if old.empty and bench_runs <= 1:
         return text + "None.\n"
     if not old.empty:
-        shown = old[[*CELL_COLUMNS, "run_id", "kept_run_id", "changed"]]
+        shown = old[[*CELL_COLUMNS, "run_id", "kept_run_id", "changed"]].assign(
+            changed=old["changed"].map(lambda text: text if len(text) <= 120 else text[:119] + "…")
+        )
         text += (
             f"{len(old)} FINISHED run(s) are not counted: their table cell ({', '.join(CELL_COLUMNS)}) has a "
             "more recently requested run, whose numbers the tables use; `changed` says what differs "
