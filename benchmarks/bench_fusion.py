@@ -3,7 +3,7 @@
 Run: ``.venv/bin/python benchmarks/bench_fusion.py [--sequences 100] [--frames 1000] [--repeats 3]``.
 
 Synthetic records (random opinions, detections, boxes and variances that pass
-``uavfuse.pipeline.records.validate_records``) for val and test, ``sequences × frames`` paired frames each.
+``uavfuse.records.schema.validate_records``) for val and test, ``sequences × frames`` paired frames each.
 Prints, in seconds (median of ``--repeats``, ``time.perf_counter``): ``apply_method`` on val for every method
 of ``METHODS`` × λ ∈ {0.25, 0.5, 1, 2, 4} (λ matters for dbf / dbf_doc only; all run for the table), and the
 full evaluation ``evaluate_method`` on val + test with θ_cls calibrated (``auto``), per method at λ = 1.
@@ -23,9 +23,9 @@ import torch
 
 from uavfuse.evaluation import evaluate_method
 from uavfuse.evidential import GateMLP, Opinion, fuse
-from uavfuse.pipeline.methods import BELIEF_FUSION, METHODS, apply_method, stream_opinions
-from uavfuse.pipeline.paired import PairedFrames, pair_records
-from uavfuse.pipeline.records import ATTRIBUTES, TC_TIERS, validate_records
+from uavfuse.fusion.methods import BELIEF_FUSION, METHODS, apply_method, stream_opinions
+from uavfuse.records.paired import PairedFrames, pair_records
+from uavfuse.records.schema import ATTRIBUTES, TC_TIERS, validate_records
 
 LAMBDAS = (0.25, 0.5, 1.0, 2.0, 4.0)
 FRAME_SIZE = {"infrared": (640, 512), "visible": (1920, 1080)}  # (W, H) of the Anti-UAV cameras
@@ -34,7 +34,7 @@ DISPLAY = ("display.width", 200, "display.max_columns", None)
 
 
 def make_records(modality: str, n_seq: int, n_frames: int, rng: np.random.Generator) -> pd.DataFrame:
-    """One stream's records (schema of ``uavfuse.pipeline.records``): target present in ~95 % of frames,
+    """One stream's records (schema of ``uavfuse.records.schema``): target present in ~95 % of frames,
     detected in ~90 %, evidence Gamma-distributed (UAV-leaning where present), boxes near the GT."""
     n = n_seq * n_frames
     width, height = FRAME_SIZE[modality]

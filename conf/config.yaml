@@ -1,6 +1,6 @@
 # The study (`uavfuse run`): train both streams per seed, record, fuse, evaluate, report.
 # Base = the study's settings (DESIGN.md §3); experiments/<name>.yaml state only their deltas and are
-# selected with `experiment=<name>` (default: the CPU demo). Schema: uavfuse.pipeline.study.
+# selected with `experiment=<name>` (default: the CPU demo). Schema: uavfuse.study.driver.
 defaults:
   - data: default
   - model: yolov5s
@@ -43,7 +43,7 @@ logger:
 hydra:
   callbacks:
     study:                  # MLflow database, experiment and parent run before a multirun; report after
-      _target_: uavfuse.pipeline.sweep.StudySweepCallback
+      _target_: uavfuse.study.sweep.StudySweepCallback
   run:
     dir: ${paths.root}/outputs/${study}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

@@ -15,7 +15,7 @@ from mlflow.tracking import MlflowClient
 
 from uavfuse import cli
 from uavfuse.evaluation import Evaluation
-from uavfuse.pipeline.tracking import ensure_experiment, log_evaluation
+from uavfuse.study.mlflow_runs import ensure_experiment, log_evaluation
 
 pytestmark = pytest.mark.slow
 
@@ -109,7 +109,7 @@ def test_a_changed_evaluation_setting_re_evaluates_and_the_report_follows(main_j
 
 
 def test_new_evaluation_code_re_evaluates(main_job, monkeypatch):
-    import uavfuse.pipeline.study as study
+    import uavfuse.study.evaluations as study
 
     monkeypatch.setattr(study, "code_version", lambda: "touched")
     uavfuse("run", "experiment=smoke", "eval.methods=[abf]", "bench.enabled=false", "report.enabled=false")

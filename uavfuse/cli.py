@@ -1,27 +1,29 @@
-"""The ``uavfuse`` console script: ``uavfuse <command words> [hydra overrides]``.
+"""The ``uavfuse`` console script: ``uavfuse <command words> [hydra overrides]``, and every Hydra task.
 
 ``main()`` matches the leading words of ``sys.argv`` against ``COMMANDS``, removes them from
 ``sys.argv`` and runs the command's task under ``hydra.main`` with the repository's ``conf/`` folder
 (the package is installed editable) and the command's primary config. Everything after the words is
 Hydra's: overrides (``key=value``), ``--help``, ``--cfg job``, ``-m`` and so on; with no command words
-(``uavfuse -m experiment=paper``) the command is ``run``. A command's task is a
-``"module:function"`` imported only when that command runs, so ``uavfuse --help`` stays fast and new
-commands are one more row in ``COMMANDS``.
+(``uavfuse -m experiment=paper``) the command is ``run``. The tasks below are thin: each calls one
+plain function of the study driver (:mod:`uavfuse.study.driver`) or the synthetic generator and prints
+its result. They import that code when they run, so ``uavfuse --help`` stays fast.
 """
 
 from __future__ import annotations
 
-import importlib
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+
+from omegaconf import DictConfig
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 
 @dataclass(frozen=True)
 class Command:
-    """One CLI command: its words, Hydra primary config (in ``conf/``), task and a one-line help."""
+    """One CLI command: its words, Hydra primary config (in ``conf/``), task (a function of this module)
+    and a one-line help."""
 
     words: tuple[str, ...]
     config_name: str
@@ -33,31 +35,27 @@ COMMANDS: tuple[Command, ...] = (
     Command(
         ("data", "synth"),
         "data_synth",
-        "uavfuse.data.synth.app:run",
+        "synth",
         "write the synthetic Anti-UAV RGB-T dataset (synth=tiny|default|paper out=<dir> seed=<n>)",
     ),
     Command(
         ("run",),
         "config",
-        "uavfuse.pipeline.app:run",
+        "run",
         "the main job: train, record, fuse, evaluate, benchmark, report (experiment=default|smoke|paper)",
     ),
     Command(
         ("train",),
         "config",
-        "uavfuse.pipeline.app:train",
+        "train",
         "train (or reuse) both streams' stages and the gate",
     ),
-    Command(
-        ("infer",), "config", "uavfuse.pipeline.app:infer", "per-frame records of both streams on every split"
-    ),
-    Command(
-        ("report",), "config", "uavfuse.pipeline.app:report", "rebuild reports/<study>/ from the MLflow runs"
-    ),
+    Command(("infer",), "config", "infer", "per-frame records of both streams on every split"),
+    Command(("report",), "config", "report", "rebuild reports/<study>/ from the MLflow runs"),
     Command(
         ("bench",),
         "config",
-        "uavfuse.pipeline.app:bench",
+        "bench",
         "the efficiency table: params, GFLOPs, FPS per method",
     ),
 )
@@ -83,9 +81,69 @@ def find_command(args: list[str]) -> Command | None:
     return max(matches, key=lambda c: len(c.words)) if matches else None
 
 
-def _load(target: str):
-    module, _, name = target.partition(":")
-    return getattr(importlib.import_module(module), name)
+# --- the Hydra tasks ----------------------------------------------------------------------------------
+def synth(cfg: DictConfig) -> None:
+    """``uavfuse data synth``: generate ``cfg.synth`` into ``cfg.out`` (relative to the start directory)."""
+    from uavfuse.data.synth import generate_dataset
+    from uavfuse.data.synth.config import as_synth_config
+
+    summary = generate_dataset(
+        as_synth_config(cfg.synth),
+        Path(cfg.out),
+        overwrite=bool(cfg.overwrite),
+        num_workers=int(cfg.num_workers),
+    )
+    what = "generated" if summary.created else "already complete (same config hash), nothing done"
+    print(f"synthetic dataset at {summary.root}: {what} in {summary.seconds:.1f} s")
+    for split, names in summary.splits.items():
+        print(f"  {split:5s} {len(names):4d} sequences, {summary.frames[split]:6d} frames per modality")
+    print("  presence " + ", ".join(f"{m} {p:.3f}" for m, p in summary.presence.items()))
+    print("  attributes (sequences) " + ", ".join(f"{k} {v}" for k, v in summary.attribute_counts.items()))
+    print(f"  config_hash {summary.config_hash}")
+
+
+def run(cfg: DictConfig) -> None:
+    """``uavfuse run``: the main job (or, under ``-m``, one sweep job)."""
+    from uavfuse.study import driver
+
+    bench, report = driver.main_job(cfg)
+    if bench is not None:
+        print(bench.table.to_string())
+    if report is not None:
+        print(report.summary())
+
+
+def train(cfg: DictConfig) -> None:
+    """``uavfuse train``: both streams' stages and a gate per encoding for every seed."""
+    from uavfuse.study import driver
+
+    for seed, artifacts in driver.train_all(cfg).items():
+        for encoding, gate in artifacts.gates.items():
+            print(f"seed {seed}: gate ({encoding}) {gate.path}")
+
+
+def infer(cfg: DictConfig) -> None:
+    """``uavfuse infer``: per-frame records of both streams on every split for every seed."""
+    from uavfuse.study import driver
+
+    for seed, artifacts in driver.infer_all(cfg).items():
+        for split, streams in artifacts.records.items():
+            for modality, artifact in streams.items():
+                print(f"seed {seed} {split:5s} {modality:9s} {artifact.path / 'records.parquet'}")
+
+
+def report(cfg: DictConfig) -> None:
+    """``uavfuse report``: rebuild ``reports/<study>/`` from MLflow."""
+    from uavfuse.study import driver
+
+    print(driver.rebuild_report(cfg).summary())
+
+
+def bench(cfg: DictConfig) -> None:
+    """``uavfuse bench``: the efficiency run alone."""
+    from uavfuse.study import driver
+
+    print(driver.bench_only(cfg).table.to_string())
 
 
 def main() -> None:
@@ -104,7 +162,10 @@ def main() -> None:
         raise SystemExit(2)
     import hydra
 
-    task = _load(command.target)
+    from uavfuse.data.synth.config import register_configs
+
+    register_configs()
+    task = globals()[command.target]
     sys.argv = [sys.argv[0], *args[len(command.words) :]]
     hydra.main(config_path=str(CONF_DIR), config_name=command.config_name, version_base="1.3")(task)()
 

@@ -1,4 +1,4 @@
-# Evaluation jobs (schema: uavfuse.pipeline.study.EvalConfig): every method, λ = 1, the study's encoding,
+# Evaluation jobs (schema: uavfuse.study.driver.EvalConfig): every method, λ = 1, the study's encoding,
 # θ_cls calibrated on val over {0.05, ..., 0.95} and applied unchanged on test.
 methods: [ir, rgb, naive, abf, dbf, dbf_doc, gated, dms]
 lambdas: [1.0]            # swept for dbf / dbf_doc only

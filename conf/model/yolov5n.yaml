@@ -1,4 +1,4 @@
-# YOLOv5n v7.0 (schema: uavfuse.pipeline.train.ModelConfig).
+# YOLOv5n v7.0 (schema: uavfuse.study.training.ModelConfig).
 name: yolov5n
 depth_multiple: 0.33
 width_multiple: 0.25

@@ -1,4 +1,4 @@
-# YOLOv5s v7.0, the study's detector (schema: uavfuse.pipeline.train.ModelConfig).
+# YOLOv5s v7.0, the study's detector (schema: uavfuse.study.training.ModelConfig).
 name: yolov5s
 depth_multiple: 0.33
 width_multiple: 0.50

@@ -1,4 +1,4 @@
-# The study's training protocol (DESIGN.md §3; schema: uavfuse.pipeline.train.TrainConfig).
+# The study's training protocol (DESIGN.md §3; schema: uavfuse.study.training.TrainConfig).
 # Budgets: `epochs`, or `max_steps` optimizer steps when set. Schedules are functions of the optimizer step.
 precision: 32-true            # 32-true | bf16-mixed | 16-mixed (Lightning)
 

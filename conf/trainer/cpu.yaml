@@ -1,4 +1,4 @@
-# Hardware and bookkeeping (schema: uavfuse.pipeline.train.TrainerConfig); never part of an artifact key.
+# Hardware and bookkeeping (schema: uavfuse.study.training.TrainerConfig); never part of an artifact key.
 accelerator: cpu
 devices: 1
 progress_bar: true

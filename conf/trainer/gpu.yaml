@@ -1,4 +1,4 @@
-# One GPU (schema: uavfuse.pipeline.train.TrainerConfig); never part of an artifact key.
+# One GPU (schema: uavfuse.study.training.TrainerConfig); never part of an artifact key.
 accelerator: gpu
 devices: 1
 progress_bar: true

@@ -18,9 +18,9 @@ from test_datamodule_fixtures import (
 
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.datamodule import SeededSampler, StreamDataConfig, StreamDataModule, as_stream_config
+from uavfuse.data.letterbox import scale_boxes_to_input, scale_boxes_to_original
 from uavfuse.data.sampling import build_frame_index, sampled_frames
 from uavfuse.data.stream import iter_split_batches, to_network_tensor
-from uavfuse.detector.letterbox import scale_boxes_to_input, scale_boxes_to_original
 from uavfuse.errors import ConfigError
 
 NO_AUGMENT = dict(hsv_h=0.0, hsv_s=0.0, hsv_v=0.0, translate=0.0, scale=0.0, fliplr=0.0)

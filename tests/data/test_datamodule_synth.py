@@ -10,8 +10,8 @@ from omegaconf import OmegaConf
 
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
+from uavfuse.data.letterbox import scale_boxes_to_input
 from uavfuse.data.synth import generate_dataset
-from uavfuse.detector.letterbox import scale_boxes_to_input
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 

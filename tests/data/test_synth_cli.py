@@ -85,6 +85,6 @@ def test_command_table_matches_the_longest_prefix(monkeypatch):
     assert cli.find_command(["data", "synth", "more", "k=v"]) is longer
     assert cli.find_command(["data", "synth", "k=v"]).config_name == "data_synth"
     assert cli.find_command(["reports"]) is None
-    assert cli.find_command(["report", "study=x"]).target == "uavfuse.pipeline.app:report"
+    assert cli.find_command(["report", "study=x"]).target == "report"
     assert (CONF / f"{cli.find_command(['data', 'synth']).config_name}.yaml").is_file()
     assert cli.CONF_DIR == CONF

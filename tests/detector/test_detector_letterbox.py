@@ -6,7 +6,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavfuse.detector.letterbox import (
+from uavfuse.data.letterbox import (
     letterbox,
     scale_boxes_to_input,
     scale_boxes_to_original,

@@ -2,7 +2,7 @@
 
 Conventions: images are H×W×3 uint8 RGB; boxes are float64 [N, 4] ``xyxy`` in continuous pixel
 coordinates of the image they belong to (pixel i covers [i, i + 1), x right, y down, origin at the
-top-left corner — the convention of ``uavfuse.detector.letterbox``). Every geometric step is an exact
+top-left corner — the convention of ``uavfuse.data.letterbox``). Every geometric step is an exact
 affine map of those coordinates, applied identically to the image and to the boxes:
 
 - ``random_affine``: YOLOv5's ``random_perspective`` restricted to its default non-zero terms,

@@ -56,9 +56,9 @@ from uavfuse.data.augment import AugmentParams, augment_train, clip_and_filter
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.frame_cache import FrameCache
 from uavfuse.data.layout import MODALITIES
+from uavfuse.data.letterbox import letterbox, scale_boxes_to_input
 from uavfuse.data.sampling import FrameIndex, build_frame_index
 from uavfuse.data.stream import resolve_img_size, to_network_tensor
-from uavfuse.detector.letterbox import letterbox, scale_boxes_to_input
 from uavfuse.errors import ConfigError
 
 # OpenCV's own thread pool does not survive fork(): a DataLoader worker forked after OpenCV ran in the

@@ -1,7 +1,7 @@
 """Network-input preprocessing and sequential streaming of a split's frames for inference.
 
 Preprocessing (shared with the training/validation loaders in ``uavfuse.data.datamodule``): a frame
-(H×W×3 uint8 RGB) is letterboxed to the modality's input size (``uavfuse.detector.letterbox``,
+(H×W×3 uint8 RGB) is letterboxed to the modality's input size (``uavfuse.data.letterbox``,
 grey 114 padding), then ``(x / 255 − mean) / std`` with the ImageNet statistics, channels first:
 float32 [3, H', W'].
 
@@ -28,8 +28,8 @@ import numpy as np
 import torch
 
 from uavfuse.data.dataset import AntiUAVDataset, check_modality
+from uavfuse.data.letterbox import letterbox
 from uavfuse.data.sampling import sampled_frames
-from uavfuse.detector.letterbox import letterbox
 from uavfuse.errors import ConfigError, DatasetError
 
 __all__ = [

@@ -39,7 +39,7 @@ __all__ = [
     "load_yolov5_state_dict",
 ]
 
-# --- boxes, assignment, loss, post-processing, letterbox: extend with `__all__ += [...]` ---------------
+# --- boxes, assignment, loss, post-processing, device: extend with `__all__ += [...]` ---------------
 from uavfuse.detector.assign import AnchorGeometry, Assignment, build_targets, validate_targets  # noqa: E402
 from uavfuse.detector.boxes import (  # noqa: E402
     box_iou,
@@ -50,12 +50,7 @@ from uavfuse.detector.boxes import (  # noqa: E402
     xywh_to_xyxy,
     xyxy_to_xywh,
 )
-from uavfuse.detector.letterbox import (  # noqa: E402
-    letterbox,
-    scale_boxes_to_input,
-    scale_boxes_to_original,
-    scale_variances_to_original,
-)
+from uavfuse.detector.device import resolve_device  # noqa: E402
 from uavfuse.detector.loss import (  # noqa: E402
     COMPONENTS,
     STAGE_COMPONENTS,
@@ -67,6 +62,7 @@ from uavfuse.detector.postprocess import (  # noqa: E402
     Detections,
     FlatPredictions,
     FrameDetections,
+    detect_frames,
     flatten_predictions,
     nms,
     postprocess,
@@ -90,13 +86,11 @@ __all__ += [
     "decode_level",
     "decode_wh",
     "decode_xy",
+    "detect_frames",
     "flatten_predictions",
-    "letterbox",
     "nms",
     "postprocess",
-    "scale_boxes_to_input",
-    "scale_boxes_to_original",
-    "scale_variances_to_original",
+    "resolve_device",
     "select_detection",
     "select_evidential_anchors",
     "sigma2_from_variances",

@@ -31,14 +31,15 @@ pixels under a uniform scale).
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from uavfuse.data.letterbox import scale_boxes_to_original, scale_variances_to_original
 from uavfuse.detector.assign import AnchorGeometry
 from uavfuse.detector.boxes import box_iou, decode_level, xywh_to_xyxy
-from uavfuse.detector.letterbox import scale_boxes_to_original, scale_variances_to_original
 from uavfuse.evidential import Opinion
 
 __all__ = [
@@ -309,3 +310,30 @@ def select_detection(
         sigma2=sigma2,
         var_xywh=torch.where(det4, var, nan),
     )
+
+
+@torch.no_grad()
+def detect_frames(
+    model: AnchorGeometry, images: Tensor, meta: dict[str, Any], conf_thres: float
+) -> tuple[FrameDetections, np.ndarray]:
+    """Selected detection of every frame of a batch (format of :mod:`uavfuse.data.stream`).
+
+    Returns the :class:`FrameDetections` with box and variances mapped to original pixels and the box as
+    a float64 [B, 4] top-left ``[x, y, w, h]`` array clipped to each frame ``meta["orig_size"]`` (W, H)
+    (the GT convention of the labels and of :mod:`uavfuse.metrics`; NaN rows where nothing was detected).
+    """
+    out = model(images.contiguous(memory_format=torch.channels_last))
+    frames = select_detection(
+        out,
+        model,
+        conf_thres=conf_thres,
+        ratio=torch.as_tensor(meta["ratio"], dtype=torch.float32, device=images.device),
+        pad=torch.as_tensor(meta["pad"], dtype=torch.float32, device=images.device),
+    )
+    center = frames.box_xywh.double().cpu().numpy()
+    size = np.asarray(meta["orig_size"], dtype=np.float64)
+    x1 = np.clip(center[:, 0] - center[:, 2] / 2, 0, size[:, 0])
+    y1 = np.clip(center[:, 1] - center[:, 3] / 2, 0, size[:, 1])
+    x2 = np.clip(center[:, 0] + center[:, 2] / 2, 0, size[:, 0])
+    y2 = np.clip(center[:, 1] + center[:, 3] / 2, 0, size[:, 1])
+    return frames, np.stack((x1, y1, x2 - x1, y2 - y1), axis=1)

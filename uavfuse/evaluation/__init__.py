@@ -15,9 +15,9 @@ import pandas as pd
 from uavfuse.errors import DatasetError
 from uavfuse.evaluation.job import SPLITS, Evaluation, evaluate_method, evaluate_paired
 from uavfuse.evaluation.scoring import THETA_GRID
-from uavfuse.pipeline.methods import GateFn
-from uavfuse.pipeline.paired import pair_records
-from uavfuse.pipeline.records import validate_records
+from uavfuse.fusion.methods import GateFn
+from uavfuse.records.paired import pair_records
+from uavfuse.records.schema import validate_records
 
 __all__ = ["SPLITS", "THETA_GRID", "Evaluation", "evaluate_method", "evaluate_records"]
 
@@ -34,7 +34,7 @@ def evaluate_records(
 ) -> dict[str, float]:
     """Metrics of ``method`` on one split: ``records`` maps a modality name (``"visible"``,
     ``"infrared"``, …) to that stream's per-frame records (the schema of
-    ``uavfuse.pipeline.records``). Returns at least ``ap50, map, miou, acc, precision, recall,
+    ``uavfuse.records.schema``). Returns at least ``ap50, map, miou, acc, precision, recall,
     specificity, balanced_accuracy, ece`` (NaN where undefined). A record frame that breaks the
     schema raises DatasetError naming its modality; a bad setting raises ConfigError."""
     if not isinstance(records, Mapping) or not records:

@@ -20,11 +20,11 @@ import pandas as pd
 
 from uavfuse.evaluation.scoring import FAILURE_IOU, Scored, acc_per_sequence, belief_calibration
 from uavfuse.evidential import conflict
+from uavfuse.fusion.methods import MethodOutput, stream_opinions
 from uavfuse.metrics import auroc, overlap_coefficient, spearman_rho
 from uavfuse.metrics.boxes import iou_xywh
-from uavfuse.pipeline.methods import MethodOutput, stream_opinions
-from uavfuse.pipeline.paired import PairedFrames
-from uavfuse.pipeline.records import ATTRIBUTES, TC_TIERS
+from uavfuse.records.paired import PairedFrames
+from uavfuse.records.schema import ATTRIBUTES, TC_TIERS
 
 SIZE_BINS = ("small", "medium", "large")
 ALL_SEQUENCES = "ALL"

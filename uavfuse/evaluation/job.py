@@ -2,13 +2,13 @@
 
 θ_cls is calibrated on val (``theta="auto"``: the grid of :data:`THETA_GRID`, best Acc) or fixed, and
 the same θ is applied unchanged on test. The result is what an MLflow evaluation run logs (see
-``uavfuse.pipeline.tracking``): scalar metrics keyed ``<split>/<name>``, and per split the
+``uavfuse.study.mlflow_runs``): scalar metrics keyed ``<split>/<name>``, and per split the
 sparsification curve, reliability data, θ-sweep curve (val), attribute breakdown and, for single
 streams, the size-stratified σ̂² table and σ̂² samples by outcome.
 
 ``<split>/fps`` (when the streams' inference times are given): frames per second of the whole
 method, ``1 / (Σ_m t_m + t_fusion)`` with t_m the seconds per frame of stream m's record inference
-over the split (decoding, letterbox, forward, post-processing; see ``uavfuse.pipeline.infer``) and
+over the split (decoding, letterbox, forward, post-processing; see ``uavfuse.study.inference``) and
 t_fusion this job's fusion time per frame (encoding, fusion, DMS, gate signal and score).
 """
 
@@ -34,9 +34,9 @@ from uavfuse.evaluation.scoring import (
     score_candidates,
     split_metrics,
 )
+from uavfuse.fusion.methods import STREAM_METHODS, GateFn, MethodOutput, apply_method
 from uavfuse.metrics import ACC_VARIANTS, sparsification
-from uavfuse.pipeline.methods import STREAM_METHODS, GateFn, MethodOutput, apply_method
-from uavfuse.pipeline.paired import PairedFrames
+from uavfuse.records.paired import PairedFrames
 
 SPLITS = ("val", "test")
 CALIBRATION_SPLIT = "val"

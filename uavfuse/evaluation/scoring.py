@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uavfuse.fusion.methods import MethodOutput
 from uavfuse.metrics import (
     COCO_IOU_THRESHOLDS,
     CalibrationResult,
@@ -47,8 +48,7 @@ from uavfuse.metrics import (
     sparsification,
 )
 from uavfuse.metrics.boxes import iou_xywh
-from uavfuse.pipeline.methods import MethodOutput
-from uavfuse.pipeline.paired import PairedFrames
+from uavfuse.records.paired import PairedFrames
 
 THETA_GRID = tuple(np.round(np.arange(0.05, 0.951, 0.05), 2))
 FAILURE_IOU = 0.5

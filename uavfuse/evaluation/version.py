@@ -1,7 +1,7 @@
 """The version of the code that computes an evaluation's numbers, for the evaluation's identity.
 
 A hash of the sources of the modules an evaluation runs: the evidential maths, the metrics, the
-evaluation itself and the fusion and records modules it reads (:data:`SOURCES`, relative to the
+evaluation itself, the fusion method table and the records modules it reads (:data:`SOURCES`, relative to the
 package). Editing any of them gives a new version, so a rerun evaluates anew instead of reusing a
 result the new code would not produce; editing anything else (training, reports) does not.
 """
@@ -17,9 +17,9 @@ SOURCES = (
     "evidential",
     "metrics",
     "evaluation",
-    "pipeline/methods.py",
-    "pipeline/paired.py",
-    "pipeline/records.py",
+    "fusion",
+    "records/paired.py",
+    "records/schema.py",
 )
 
 

@@ -61,6 +61,20 @@ class ReportResult:
     figures: tuple[Path, ...]
     skipped: dict[str, str] = field(default_factory=dict)
 
+    def summary(self) -> str:
+        """What the console shows after a study: the detection table, where the rest is, warnings."""
+        detection = self.out_dir / "tables" / "tab1_detection.md"
+        lines = [detection.read_text()] if detection.is_file() else []
+        lines += [
+            f"\nfull report: {self.report}",
+            "browse every run: make ui   (MLflow UI on http://127.0.0.1:5000)",
+        ]
+        if len(self.missing):
+            lines.append(
+                f"warning: {len(self.missing)} expected runs are missing or failed (see {self.report})"
+            )
+        return "\n".join(lines)
+
 
 def _by_method(frames: Mapping[str, pd.DataFrame], runs: pd.DataFrame) -> dict[str, list[pd.DataFrame]]:
     """Per-run frames grouped by the run's fusion method, in the study's method order."""

@@ -1,9 +1,9 @@
 """Training stages, one LightningModule each (DESIGN.md §3): baseline → gaussian → evidential per stream,
 then the gate on both streams' records. The driver that runs them as artifacts is
-:mod:`uavfuse.pipeline.train`; shared optimisation pieces live in :mod:`uavfuse.stages.common`.
+:mod:`uavfuse.study.training`; shared optimisation pieces live in :mod:`uavfuse.stages.common`.
 """
 
-from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig, LossConfig, detect_frames
+from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig, LossConfig
 from uavfuse.stages.common import ModelEMA, OptimConfig, StepSchedule, build_optimizer, param_groups
 from uavfuse.stages.evidential import EvidentialConfig, EvidentialStage
 from uavfuse.stages.gate import GateConfig, GateStage
@@ -23,6 +23,5 @@ __all__ = [
     "OptimConfig",
     "StepSchedule",
     "build_optimizer",
-    "detect_frames",
     "param_groups",
 ]

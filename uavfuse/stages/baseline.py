@@ -37,7 +37,7 @@ from torch import Tensor
 
 from uavfuse.detector.loss import STAGE_COMPONENTS, DetectionLoss
 from uavfuse.detector.model import YOLOv5
-from uavfuse.detector.postprocess import FrameDetections, select_detection
+from uavfuse.detector.postprocess import detect_frames
 from uavfuse.errors import ConfigError
 from uavfuse.metrics.detection import average_precision
 from uavfuse.stages.common import (
@@ -228,30 +228,3 @@ class BaselineStage(L.LightningModule):
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         self.ema.load_state_dict(checkpoint["ema"])
-
-
-@torch.no_grad()
-def detect_frames(
-    model: YOLOv5, images: Tensor, meta: dict[str, Any], conf_thres: float
-) -> tuple[FrameDetections, np.ndarray]:
-    """Selected detection of every frame of a batch (format of :mod:`uavfuse.data.stream`).
-
-    Returns the :class:`FrameDetections` with box and variances mapped to original pixels and the box as
-    a float64 [B, 4] top-left ``[x, y, w, h]`` array clipped to each frame ``meta["orig_size"]`` (W, H)
-    (the GT convention of the labels and of :mod:`uavfuse.metrics`; NaN rows where nothing was detected).
-    """
-    out = model(images.contiguous(memory_format=torch.channels_last))
-    frames = select_detection(
-        out,
-        model,
-        conf_thres=conf_thres,
-        ratio=torch.as_tensor(meta["ratio"], dtype=torch.float32, device=images.device),
-        pad=torch.as_tensor(meta["pad"], dtype=torch.float32, device=images.device),
-    )
-    center = frames.box_xywh.double().cpu().numpy()
-    size = np.asarray(meta["orig_size"], dtype=np.float64)
-    x1 = np.clip(center[:, 0] - center[:, 2] / 2, 0, size[:, 0])
-    y1 = np.clip(center[:, 1] - center[:, 3] / 2, 0, size[:, 1])
-    x2 = np.clip(center[:, 0] + center[:, 2] / 2, 0, size[:, 0])
-    y2 = np.clip(center[:, 1] + center[:, 3] / 2, 0, size[:, 1])
-    return frames, np.stack((x1, y1, x2 - x1, y2 - y1), axis=1)

@@ -1,6 +1,6 @@
 """Gate stage: train the ``gated`` fusion's GateMLP on both streams' frame-level train-split beliefs.
 
-Data: the two streams' train-split records (:mod:`uavfuse.pipeline.records` frames) joined on
+Data: the two streams' train-split records (:mod:`uavfuse.records.schema` frames) joined on
 ``(sequence, frame)`` (inner join: a frame enters only when both streams have it). Inputs are the
 beliefs ``[b_uav, b_bg]`` of the visible (RGB) and the infrared stream under one opinion encoding
 (``uavfuse.evidential.encode_opinion``; a gate is trained per encoding and applied under it only);

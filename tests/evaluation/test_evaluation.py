@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
-from test_pipeline_methods import GT, SHIFT, make_records
+from record_factory import GT, SHIFT, make_records
 
 from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evaluation import evaluate_method, evaluate_records
@@ -16,10 +16,10 @@ from uavfuse.evaluation.analyses import (
 from uavfuse.evaluation.job import evaluate_paired
 from uavfuse.evaluation.scoring import belief_calibration, score_candidates
 from uavfuse.evaluation.version import PACKAGE, code_version, source_files
-from uavfuse.pipeline.methods import apply_method
-from uavfuse.pipeline.paired import pair_records
-from uavfuse.pipeline.records import validate_records
-from uavfuse.pipeline.tracking import (
+from uavfuse.fusion.methods import apply_method
+from uavfuse.records.paired import pair_records
+from uavfuse.records.schema import validate_records
+from uavfuse.study.mlflow_runs import (
     end_run,
     ensure_experiment,
     finished_run,
@@ -119,7 +119,7 @@ def test_code_version_covers_the_evaluation_sources():
         "evaluation/scoring.py",
         "metrics/antiuav.py",
         "evidential/fusion.py",
-        "pipeline/methods.py",
+        "fusion/methods.py",
     } <= names
     assert not any(n.startswith(("report/", "stages/", "detector/")) for n in names)
     assert len(code_version()) == 16 and code_version() == code_version()

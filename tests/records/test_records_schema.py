@@ -3,7 +3,7 @@ import pandas as pd
 import pytest
 
 from uavfuse.errors import DatasetError
-from uavfuse.pipeline.records import ATTRIBUTES, COLUMNS, RECORDS_FILE, read_records, write_records
+from uavfuse.records.schema import ATTRIBUTES, COLUMNS, RECORDS_FILE, read_records, write_records
 
 nan, inf = np.nan, np.inf
 

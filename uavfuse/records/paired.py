@@ -1,6 +1,6 @@
 """Frame-aligned records of several streams: the input every fusion method consumes.
 
-The streams' per-frame records (``uavfuse.pipeline.records``) are joined on ``(sequence, frame)``
+The streams' per-frame records (``uavfuse.records.schema``) are joined on ``(sequence, frame)``
 with an inner join: a paired frame exists only where every stream has a record, which is the
 paired length ``min(T_ir, T_rgb)`` of the reader. Streams are keyed by modality name
 (``"infrared"``, ``"visible"``, …), never hard-wired to two; every array is indexed by the paired
@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from uavfuse.errors import DatasetError
-from uavfuse.pipeline.records import ATTRIBUTES, BOX_COLUMNS, GT_COLUMNS
+from uavfuse.records.schema import ATTRIBUTES, BOX_COLUMNS, GT_COLUMNS
 
 KEY = ["sequence", "frame"]
 STREAM_COLUMNS = [

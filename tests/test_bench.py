@@ -14,13 +14,7 @@ import pytest
 import torch
 from mlflow.tracking import MlflowClient
 
-from uavfuse.data import AntiUAVDataset
-from uavfuse.detector import YOLOv5, count_parameters, flops
-from uavfuse.detector.postprocess import FrameDetections
-from uavfuse.errors import ConfigError
-from uavfuse.evidential import ENCODINGS, GateMLP
-from uavfuse.pipeline.artifacts import ArtifactStore
-from uavfuse.pipeline.bench import (
+from uavfuse.bench import (
     MODES,
     STAGES,
     TABLE_COLUMNS,
@@ -28,15 +22,18 @@ from uavfuse.pipeline.bench import (
     describe_hw,
     dual_stream_ratios,
     fuse_detections,
-    log_bench,
     measure_models,
     run_bench,
     summarise_timings,
 )
-from uavfuse.pipeline.methods import METHODS, apply_method
-from uavfuse.pipeline.paired import PairedFrames, StreamFrames
-from uavfuse.pipeline.tracking import ensure_experiment, start_run
-from uavfuse.pipeline.train import WEIGHTS_FILE
+from uavfuse.data import AntiUAVDataset
+from uavfuse.detector import YOLOv5, count_parameters, flops
+from uavfuse.detector.postprocess import FrameDetections
+from uavfuse.errors import ConfigError
+from uavfuse.evidential import ENCODINGS, GateMLP
+from uavfuse.fusion.methods import METHODS, apply_method
+from uavfuse.records.paired import PairedFrames, StreamFrames
+from uavfuse.study.mlflow_runs import ensure_experiment, log_bench, start_run
 
 SIZES = {"infrared": (80, 64), "visible": (96, 64)}  # (W, H) of the tiny videos
 FRAMES = 4
@@ -207,19 +204,11 @@ def test_cycle_frames_wraps_over_the_sequences(data_root):
 
 
 @pytest.fixture(scope="module")
-def bench(data_root, tmp_path_factory):
-    store = ArtifactStore(tmp_path_factory.mktemp("artifacts"))
-    visible = detector(1)
-
-    def build(workdir):
-        torch.save(visible.state_dict(), workdir / WEIGHTS_FILE)
-        return {"model": visible.config}
-
-    artifact, _ = store.get_or_build("evidential", {"test": "bench"}, build)
+def bench(data_root):
     infrared = detector(0)
     threads = torch.get_num_threads()
     result = run_bench(
-        {"infrared": infrared, "visible": artifact},
+        {"infrared": infrared, "visible": detector(1)},
         data_root,
         split="test",
         img_size=IMG_SIZE,

@@ -26,10 +26,10 @@ from uavfuse.data import AntiUAVDataset, write_attributes_sidecar
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.data.synth.writer import generate_dataset
 from uavfuse.errors import ConfigError
-from uavfuse.pipeline.artifacts import ArtifactStore
-from uavfuse.pipeline.infer import infer_stream
-from uavfuse.pipeline.records import read_records
-from uavfuse.pipeline.train import WEIGHTS_FILE, load_gate, load_stage_model, train_gate, train_stream
+from uavfuse.records.schema import read_records
+from uavfuse.study.artifacts import ArtifactStore
+from uavfuse.study.inference import infer_stream
+from uavfuse.study.training import WEIGHTS_FILE, load_gate, load_stage_model, train_gate, train_stream
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 SIZES = {"infrared": (64, 48), "visible": (80, 60)}  # (W, H)

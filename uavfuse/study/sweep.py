@@ -16,32 +16,19 @@ missing or failed jobs are listed rather than silently averaged away.
 
 from __future__ import annotations
 
-import itertools
 import logging
-from pathlib import Path
 from typing import Any
 
-from hydra.core.hydra_config import HydraConfig
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.experimental.callback import Callback
-from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from uavfuse.errors import ConfigError
+from uavfuse.study.driver import build_study_report, check_phase, ensure_dataset, parent_run_file
+from uavfuse.study.evaluations import expand_jobs
+from uavfuse.study.mlflow_runs import end_run, open_tracking
 
 log = logging.getLogger(__name__)
-PARENT_FILE = "mlflow_parent_run_id"
 SWEPT_AXES = ("seeds", "eval.methods", "eval.lambdas", "eval.encodings", "eval.theta_cls")
-
-
-def in_multirun() -> bool:
-    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
-
-
-def parent_run_file(config: DictConfig | None = None) -> Path:
-    """``<hydra.sweep.dir>/mlflow_parent_run_id`` of the current (or given) multirun."""
-    sweep_dir = (config.hydra if config is not None else HydraConfig.get()).sweep.dir
-    return Path(sweep_dir) / PARENT_FILE
 
 
 def sweep_axes(config: DictConfig) -> dict[str, list[Any]]:
@@ -73,35 +60,23 @@ def _union(lists: list[Any]) -> list[Any]:
 
 
 def expected_runs(config: DictConfig) -> list[dict[str, object]]:
-    """Identity tags of every evaluation the sweep declares: the union of the jobs' cells."""
-    from uavfuse.pipeline.study import LAMBDA_METHODS
-
+    """The table cells of every evaluation the sweep declares: the union of the jobs' axes."""
     axes = {k: _union(v) for k, v in sweep_axes(config).items()}
-    cells = []
-    for seed, method, encoding, theta in itertools.product(
-        axes["seeds"], axes["eval.methods"], axes["eval.encodings"], axes["eval.theta_cls"]
-    ):
-        lams = axes["eval.lambdas"] if method in LAMBDA_METHODS else [config.eval.default_lambda]
-        for lam in lams:
-            cells.append(
-                {
-                    "seed": str(seed),
-                    "fusion": method,
-                    "lambda": str(float(lam)),
-                    "encoding": encoding,
-                    "theta_cls": str(theta),
-                }
-            )
-    return cells
+    jobs = expand_jobs(
+        axes["seeds"],
+        axes["eval.methods"],
+        axes["eval.lambdas"],
+        axes["eval.encodings"],
+        axes["eval.theta_cls"],
+        config.eval.default_lambda,
+    )
+    return [job.tags for job in jobs]
 
 
 class StudySweepCallback(Callback):
     """Creates the MLflow database, experiment and parent run before a multirun's jobs; reports after."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
-        from uavfuse.pipeline.app import ensure_dataset
-        from uavfuse.pipeline.study import open_tracking
-
         phase = check_phase(config)
         if phase != "eval":
             ensure_dataset(config)  # generated once here, never by racing jobs
@@ -114,18 +89,8 @@ class StudySweepCallback(Callback):
         log.info("study %s: parent run %s (%s)", config.study, tracking.parent_run_id, tracking.uri)
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        from uavfuse.pipeline.app import build_study_report, print_summary
-        from uavfuse.pipeline.tracking import end_run
-
         if check_phase(config) == "train":
             return
         end_run(config.logger.tracking_uri, parent_run_file(config).read_text().strip())
         if config.report.enabled:
-            print_summary(build_study_report(config, expected_runs(config)))
-
-
-def check_phase(cfg: DictConfig) -> str:
-    phase = cfg.get("phase", "all")
-    if phase not in ("all", "train", "eval"):
-        raise ConfigError(f"phase must be all, train or eval, got {phase!r}")
-    return phase
+            print(build_study_report(config, expected_runs(config)).summary())

@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from uavfuse.errors import ConfigError
-from uavfuse.pipeline.artifacts import ArtifactStore, artifact_key
+from uavfuse.study.artifacts import ArtifactStore, artifact_key
 
 
 def test_key_is_stable_and_order_independent():

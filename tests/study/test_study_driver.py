@@ -8,8 +8,9 @@ import pytest
 from omegaconf import OmegaConf
 
 from uavfuse.errors import ConfigError
-from uavfuse.pipeline.artifacts import ArtifactStore
-from uavfuse.pipeline.study import EvalConfig, _die_with_parent, build_streams, eval_jobs
+from uavfuse.study.artifacts import ArtifactStore
+from uavfuse.study.evaluations import EvalConfig, eval_jobs
+from uavfuse.study.streams import _die_with_parent, build_streams
 
 
 def _orphan(parent: int) -> None:

@@ -9,7 +9,7 @@ unknown key or a wrong type fails):
   ``precision``); ``trainer``: :class:`TrainerConfig` (hardware, progress, checkpoint cadence);
   ``logger``: :class:`LoggerConfig` (MLflow).
 
-Artifact keys (:class:`~uavfuse.pipeline.artifacts.ArtifactStore`): stage name + the resolved config the
+Artifact keys (:class:`~uavfuse.study.artifacts.ArtifactStore`): stage name + the resolved config the
 stage depends on — the data settings that shape training batches (all but :data:`DATA_NOT_IN_KEY`:
 loader plumbing and the evaluation splits), the model settings (not the inference threshold), that
 stage's train settings (not the validation cadence), ``precision``, the seed — + the upstream artifact
@@ -47,9 +47,7 @@ from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_strea
 from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import ENCODINGS, GateMLP
-from uavfuse.pipeline.artifacts import Artifact, ArtifactStore, artifact_key
-from uavfuse.pipeline.records import read_records
-from uavfuse.pipeline.tracking import default_tracking_uri, log_params
+from uavfuse.records.schema import read_records
 from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
 from uavfuse.stages.evidential import EvidentialConfig, EvidentialStage
 from uavfuse.stages.gate import (
@@ -63,6 +61,8 @@ from uavfuse.stages.gate import (
     gate_training_table,
 )
 from uavfuse.stages.gaussian import GaussianConfig, GaussianStage
+from uavfuse.study.artifacts import Artifact, ArtifactStore, artifact_key
+from uavfuse.study.mlflow_runs import default_tracking_uri, log_params
 
 WEIGHTS_FILE = "weights.pt"
 LAST_CKPT = "last.ckpt"

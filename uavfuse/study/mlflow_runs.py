@@ -22,6 +22,7 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,7 +30,9 @@ import mlflow
 from mlflow.entities import Metric, Param, RunStatus
 from mlflow.tracking import MlflowClient
 from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
+from omegaconf import DictConfig
 
+from uavfuse.bench import BenchResult
 from uavfuse.evaluation import Evaluation
 
 REQUESTED_AT = "requested_at"
@@ -182,6 +185,54 @@ def log_evaluation(
         log_params(tracking_uri, run_id, params)
         log_metrics(tracking_uri, run_id, evaluation.metrics)
         log_tables(tracking_uri, run_id, evaluation.tables)
+    except BaseException:
+        end_run(tracking_uri, run_id, failed=True)
+        raise
+    end_run(tracking_uri, run_id)
+    return run_id
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """Where a study logs: the tracking URI, the experiment (name, id) and its parent run (or None)."""
+
+    uri: str
+    experiment: str
+    experiment_id: str
+    parent_run_id: str | None
+
+
+def open_tracking(cfg: DictConfig, *, parent: bool = True) -> Tracking:
+    """Create the database and experiment (once, before any job) and, if asked, the study's parent run."""
+    uri = cfg.logger.tracking_uri or default_tracking_uri()
+    artifacts = Path(cfg.paths.mlflow_artifacts).resolve() if cfg.paths.get("mlflow_artifacts") else None
+    experiment_id = ensure_experiment(uri, cfg.study, artifacts)
+    parent_id = None
+    if parent:
+        tags = {"kind": "study", "experiment": cfg.study, "git_sha": git_sha()}
+        parent_id = start_run(uri, experiment_id, f"study-{cfg.study}", tags)
+    return Tracking(uri, cfg.study, experiment_id, parent_id)
+
+
+def log_bench(
+    result: BenchResult,
+    tracking_uri: str,
+    experiment_id: str,
+    parent_run_id: str | None = None,
+    tags: Mapping[str, Any] | None = None,
+) -> str:
+    """One FINISHED MLflow run (a child of ``parent_run_id`` when given): tags ``kind=bench``, ``device``,
+    ``input_hw`` (+ ``tags``), params = ``result.settings``, metrics = ``result.metrics()``, artifacts
+    ``tables/efficiency.csv`` (the table, index = method) and ``tables/bench_stages.csv``; returns the run
+    id."""
+    all_tags = {**dict(tags or {}), "kind": "bench", "device": result.device, "input_hw": result.input_hw}
+    run_id = start_run(tracking_uri, experiment_id, "bench", all_tags, parent_run_id)
+    try:
+        log_params(tracking_uri, run_id, result.settings)
+        log_metrics(tracking_uri, run_id, result.metrics())
+        table = result.table.rename_axis("method")
+        stages = result.stages.set_index(["method", "mode", "stage"])
+        log_tables(tracking_uri, run_id, {"tables/efficiency": table, "tables/bench_stages": stages})
     except BaseException:
         end_run(tracking_uri, run_id, failed=True)
         raise

@@ -26,7 +26,7 @@ import torch
 
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import Opinion, encode_opinion, fuse, gated_fusion
-from uavfuse.pipeline.paired import PairedFrames
+from uavfuse.records.paired import PairedFrames
 
 STREAM_METHODS = {"ir": "infrared", "rgb": "visible"}
 BELIEF_FUSION = ("naive", "abf", "dbf", "dbf_doc")
@@ -126,7 +126,7 @@ def fused_opinion(
 ) -> Opinion:
     """The method's opinion per frame from the streams' ``opinions`` (batch [N]); ``source`` int64[N]
     indexes ``modalities`` (−1: no stream detected) and serves ``dms``. Shared by the evaluation (records)
-    and the streaming path (``uavfuse.pipeline.bench``), so both make the same decisions."""
+    and the streaming path (``uavfuse.bench``), so both make the same decisions."""
     if method in STREAM_METHODS:
         return opinions[modalities[0]]
     if method in BELIEF_FUSION:

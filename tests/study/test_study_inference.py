@@ -6,19 +6,19 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from test_pipeline_train import SIZES, write_tiny_split
+from test_study_training import SIZES, write_tiny_split
 
 from uavfuse.data import AntiUAVDataset
+from uavfuse.data.letterbox import scale_boxes_to_original
 from uavfuse.data.stream import iter_split_batches
 from uavfuse.detector import YOLOv5
-from uavfuse.detector.letterbox import scale_boxes_to_original
 from uavfuse.detector.postprocess import select_detection
 from uavfuse.errors import ConfigError
-from uavfuse.pipeline import infer
-from uavfuse.pipeline.artifacts import ArtifactStore
-from uavfuse.pipeline.infer import infer_stream
-from uavfuse.pipeline.records import read_records
-from uavfuse.pipeline.train import WEIGHTS_FILE
+from uavfuse.records.schema import read_records
+from uavfuse.study import inference as infer
+from uavfuse.study.artifacts import ArtifactStore
+from uavfuse.study.inference import infer_stream
+from uavfuse.study.training import WEIGHTS_FILE
 
 ANCHORS = [[[6, 6], [8, 8], [10, 10]], [[12, 12], [16, 16], [20, 20]]]
 

@@ -48,14 +48,14 @@ from torch import Tensor, nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from uavfuse.data.dataset import AntiUAVDataset, check_modality
+from uavfuse.data.letterbox import letterbox
 from uavfuse.data.stream import resolve_img_size, to_network_tensor
-from uavfuse.detector import YOLOv5, count_parameters, flops, letterbox, select_detection
+from uavfuse.detector import YOLOv5, count_parameters, flops, resolve_device, select_detection
 from uavfuse.detector.model import NETWORK_STRIDE
 from uavfuse.detector.postprocess import FrameDetections
 from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evidential import GateMLP, Opinion
-from uavfuse.pipeline.artifacts import Artifact
-from uavfuse.pipeline.methods import (
+from uavfuse.fusion.methods import (
     FUSION_ORDER,
     METHODS,
     STREAM_METHODS,
@@ -65,8 +65,6 @@ from uavfuse.pipeline.methods import (
     method_modalities,
     ranking_score,
 )
-from uavfuse.pipeline.tracking import end_run, log_metrics, log_params, log_tables, start_run
-from uavfuse.pipeline.train import load_gate, load_stage_model
 
 STAGES = ("decode", "preprocess", "forward", "postprocess", "fusion")
 MODES = ("latency", "throughput")
@@ -185,7 +183,7 @@ def fuse_detections(
     theta: float = 0.5,
 ) -> FusedFrames:
     """``method`` on the streams' selected detections of a batch (``select_detection`` output per modality),
-    in torch on their device: the same decisions as :func:`uavfuse.pipeline.methods.apply_method` on the
+    in torch on their device: the same decisions as :func:`uavfuse.fusion.methods.apply_method` on the
     equivalent records, plus the output gate at ``theta``. ``gate`` is required for ``gated``."""
     modalities = method_streams(method, tuple(detections))
     needed = modalities if method in STREAM_METHODS else tuple(dict.fromkeys((*FUSION_ORDER, *modalities)))
@@ -397,36 +395,15 @@ class BenchResult:
         return {k: v for k, v in out.items() if np.isfinite(v)}
 
 
-def _device(device: str | torch.device) -> torch.device:
-    if isinstance(device, torch.device):
-        out = device
-    elif device == "auto":
-        out = torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    elif device == "gpu":
-        out = torch.device("cuda")
-    else:
-        try:
-            out = torch.device(device)
-        except RuntimeError as err:
-            raise ConfigError(f"bench device must be cpu, cuda[:i], gpu or auto, got {device!r}") from err
-    if out.type not in ("cpu", "cuda"):
-        raise ConfigError(f"bench device must be cpu or cuda, got {device!r}")
-    if out.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"bench device {device!r} asked for CUDA, but no CUDA device is available")
-    return out
-
-
 def device_name(device: torch.device) -> str:
     """``"cpu"`` or the CUDA device's name (e.g. ``"NVIDIA A100-SXM4-40GB"``)."""
     return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
 
 
-def _model(model: YOLOv5 | Artifact, modality: str) -> YOLOv5:
-    net = load_stage_model(model) if isinstance(model, Artifact) else copy.deepcopy(model)
-    if not isinstance(net, YOLOv5):
-        raise ConfigError(
-            f"the {modality} model must be a YOLOv5 or a detector-stage artifact, got {type(model)}"
-        )
+def _model(model: YOLOv5, modality: str) -> YOLOv5:
+    if not isinstance(model, YOLOv5):
+        raise ConfigError(f"the {modality} model must be a YOLOv5, got {type(model)}")
+    net = copy.deepcopy(model)
     if not (net.config["gaussian"] and net.config["evidential"]):
         raise ConfigError(
             f"the {modality} model needs Gaussian and evidential heads (an evidential-stage network): "
@@ -442,7 +419,7 @@ def _positive_int(name: str, value: int, minimum: int) -> int:
 
 
 def run_bench(
-    models: Mapping[str, YOLOv5 | Artifact],
+    models: Mapping[str, YOLOv5],
     root: str | Path,
     *,
     split: str = "test",
@@ -452,7 +429,7 @@ def run_bench(
     warmup: int = 3,
     repeats: int = 10,
     methods: Sequence[str] = METHODS,
-    gate: nn.Module | Artifact | None = None,
+    gate: nn.Module | None = None,
     lam: float = 1.0,
     encoding: str = "vacuous",
     theta: float = 0.5,
@@ -462,10 +439,10 @@ def run_bench(
 ) -> BenchResult:
     """Params, GFLOPs and end-to-end FPS (batch-1 latency and ``batch_size`` throughput) of ``methods``.
 
-    ``models``: ``{modality: YOLOv5 or detector-stage Artifact}`` with both heads, for every stream the
-    methods need (copied / loaded, never moved); frames come from ``AntiUAVDataset(root, split)``;
+    ``models``: ``{modality: YOLOv5}`` with both heads, for every stream the methods need (copied, never
+    moved); frames come from ``AntiUAVDataset(root, split)``;
     ``img_size``: ``{modality: [H, W] or None}`` (None = the study's IR 512×640, RGB 640×640); ``gate``: the
-    gate MLP or its artifact (default an untrained ``GateMLP()``). ``lam``, ``encoding``, ``theta`` and
+    gate MLP (default an untrained ``GateMLP()``). ``lam``, ``encoding``, ``theta`` and
     ``conf_thres`` configure the fusion and post-processing that are timed; ``threads`` sets torch's CPU
     threads for the run (restored afterwards; None = as they are). See the module docs.
     """
@@ -481,17 +458,14 @@ def run_bench(
     missing = [m for m in needed if m not in models]
     if missing:
         raise ConfigError(f"methods {list(methods)} need models for {missing}; got {sorted(models)}")
-    dev = _device(device)
+    dev = resolve_device(device)
     img_size = dict(img_size or {})
     hw = {m: resolve_img_size(m, img_size.get(m)) for m in needed}
     for m, (h, w) in hw.items():
         if h % NETWORK_STRIDE or w % NETWORK_STRIDE:
             raise ConfigError(f"img_size of {m} must be multiples of {NETWORK_STRIDE} (H, W), got {(h, w)}")
     nets = {m: _model(models[m], m) for m in needed}
-    if isinstance(gate, Artifact):
-        gate_net = load_gate(gate)
-    else:
-        gate_net = GateMLP() if gate is None else copy.deepcopy(gate)
+    gate_net = GateMLP() if gate is None else copy.deepcopy(gate)
     efficiency = measure_models(nets, hw, gate=gate_net, methods=methods)
 
     threads = None if threads is None else _positive_int("threads", threads, 1)
@@ -569,29 +543,3 @@ def run_bench(
         input_hw=describe_hw(hw),
         settings=settings,
     )
-
-
-def log_bench(
-    result: BenchResult,
-    tracking_uri: str,
-    experiment_id: str,
-    parent_run_id: str | None = None,
-    tags: Mapping[str, Any] | None = None,
-) -> str:
-    """One FINISHED MLflow run (a child of ``parent_run_id`` when given): tags ``kind=bench``, ``device``,
-    ``input_hw`` (+ ``tags``), params = ``result.settings``, metrics = ``result.metrics()``, artifacts
-    ``tables/efficiency.csv`` (the table, index = method) and ``tables/bench_stages.csv``; returns the run
-    id."""
-    all_tags = {**dict(tags or {}), "kind": "bench", "device": result.device, "input_hw": result.input_hw}
-    run_id = start_run(tracking_uri, experiment_id, "bench", all_tags, parent_run_id)
-    try:
-        log_params(tracking_uri, run_id, result.settings)
-        log_metrics(tracking_uri, run_id, result.metrics())
-        table = result.table.rename_axis("method")
-        stages = result.stages.set_index(["method", "mode", "stage"])
-        log_tables(tracking_uri, run_id, {"tables/efficiency": table, "tables/bench_stages": stages})
-    except BaseException:
-        end_run(tracking_uri, run_id, failed=True)
-        raise
-    end_run(tracking_uri, run_id)
-    return run_id
