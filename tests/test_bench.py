@@ -18,10 +18,10 @@ from uavfuse.bench import (
     MODES,
     STAGES,
     TABLE_COLUMNS,
+    as_stream_outputs,
     cycle_frames,
     describe_hw,
     dual_stream_ratios,
-    fuse_detections,
     measure_models,
     run_bench,
     summarise_timings,
@@ -30,9 +30,8 @@ from uavfuse.data import AntiUAVDataset
 from uavfuse.detector import YOLOv5, count_parameters, flops
 from uavfuse.detector.postprocess import FrameDetections
 from uavfuse.errors import ConfigError
-from uavfuse.evidential import ENCODINGS, GateMLP
-from uavfuse.fusion.methods import METHODS, apply_method
-from uavfuse.records.paired import PairedFrames, StreamFrames
+from uavfuse.evidential import GateMLP
+from uavfuse.fusion.methods import METHODS, decide
 from uavfuse.study.mlflow_runs import ensure_experiment, log_bench, start_run
 
 SIZES = {"infrared": (80, 64), "visible": (96, 64)}  # (W, H) of the tiny videos
@@ -97,7 +96,7 @@ def test_describe_hw_puts_ir_first():
     assert describe_hw({"visible": (640, 640), "infrared": (512, 640)}) == "IR 512x640, RGB 640x640"
 
 
-# --- the device fusion path equals the records path --------------------------------------------------------
+# --- the bench's fusion is the evaluation's --------------------------------------------------------
 def random_detections(rng: np.random.Generator, n: int) -> FrameDetections:
     detected = rng.random(n) < 0.7
     evidence = np.where(detected[:, None], rng.gamma(1.5, 4.0, (n, 2)), 0.0)
@@ -117,54 +116,24 @@ def random_detections(rng: np.random.Generator, n: int) -> FrameDetections:
     )
 
 
-def as_stream(det: FrameDetections) -> StreamFrames:
-    n = len(det.detected)
-    objectness = det.objectness.numpy()
-    return StreamFrames(
-        gt_exist=np.ones(n, bool),
-        gt_box=np.zeros((n, 4)),
-        detected=det.detected.numpy(),
-        box=det.box_xywh.numpy(),
-        objectness=np.where(det.detected.numpy(), objectness, np.nan),
-        belief=det.belief.numpy(),
-        uncertainty=det.uncertainty.numpy(),
-        sigma2=det.sigma2.numpy(),
-        frame_area=np.full(n, 100.0 * 80.0),
-    )
-
-
-@pytest.mark.parametrize("encoding", ENCODINGS)
-@pytest.mark.parametrize("method", METHODS)
-def test_fuse_detections_matches_apply_method(method, encoding):
+def test_detections_enter_the_evaluations_fusion_code():
     rng = np.random.default_rng(7)
-    n = 200
-    dets = {"infrared": random_detections(rng, n), "visible": random_detections(rng, n)}
-    paired = PairedFrames(
-        ("s",), np.zeros(n, np.int64), np.arange(n), {m: as_stream(d) for m, d in dets.items()}, None
+    dets = {"infrared": random_detections(rng, 50), "visible": random_detections(rng, 50)}
+    streams = {m: as_stream_outputs(d) for m, d in dets.items()}
+    assert (
+        streams["visible"].box is dets["visible"].box_xywh
+        and streams["infrared"].sigma2 is dets["infrared"].sigma2
     )
     torch.manual_seed(3)
-    gate = GateMLP().eval()
-    with torch.inference_mode():
-        got = fuse_detections(method, dets, lam=2.0, encoding=encoding, gate=gate, theta=0.6)
-    want = apply_method(method, paired, lam=2.0, encoding=encoding, gate=gate)
-    assert got.modalities == want.modalities
-    np.testing.assert_array_equal(got.source.numpy(), want.source)
-    np.testing.assert_allclose(got.belief.numpy(), want.belief, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(got.uncertainty.numpy(), want.uncertainty, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(got.box.numpy(), want.box, rtol=0, atol=0)
-    np.testing.assert_allclose(got.score.numpy(), want.score, rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(got.emitted.numpy(), want.emitted(0.6))
-    assert (want.source == -1).any() and got.emitted.any() and not got.emitted.all()
-
-
-def test_fuse_detections_needs_the_gate_and_both_streams():
-    rng = np.random.default_rng(0)
-    dets = {"infrared": random_detections(rng, 5), "visible": random_detections(rng, 5)}
+    decisions = decide("dbf", streams, lam=2.0, encoding="objectness")
+    assert decisions.modalities == ("visible", "infrared") and (decisions.source == -1).any()
+    emitted = decisions.emitted(0.6)
+    assert emitted.any() and not emitted.all()
     with pytest.raises(ConfigError, match="gate"):
-        fuse_detections("gated", dets)
+        decide("gated", streams)
     with pytest.raises(ConfigError, match="visible"):
-        fuse_detections("abf", {"infrared": dets["infrared"]})
-    assert fuse_detections("ir", {"infrared": dets["infrared"]}).modalities == ("infrared",)
+        decide("abf", {"infrared": streams["infrared"]})
+    assert decide("ir", {"infrared": streams["infrared"]}).modalities == ("infrared",)
 
 
 # --- timing summaries (hand-computed) -----------------------------------------------------------------------

@@ -8,18 +8,18 @@ frame for 4→16→1). The fusion operators, DMS selection and the output gate a
 tens of FLOPs per frame; like batch norm and activations in ``flops`` they are not counted (≈ 0 GFLOPs).
 
 **End-to-end FPS.** One *iteration* processes one frame (batch-1 latency, frame by frame as a streaming
-system would) or ``batch_size`` frames per stream (batched throughput) through the stages of
-:data:`STAGES`: ``decode`` (the next frame(s) of each stream the method needs, decoded from the dataset's
-videos by ``Sequence.frames``, cycling through the split's sequences in order, each stream on its own
-reader, so paired alignment is not kept, which does not change the cost), ``preprocess`` (letterbox to the
-stream's input size, ImageNet normalisation, copy to the device), ``forward`` (one network per stream,
-float32, optionally bf16 autocast), ``postprocess`` (``select_detection``: the selected detection, box and
-variances mapped back to original pixels) and ``fusion`` (:func:`fuse_detections`: building the streams'
-opinions, the method's operator, DMS selection and the output gate, vectorised in torch over the batch on
-the device). Everything runs under ``torch.inference_mode``; on CUDA each stage boundary calls
-``torch.cuda.synchronize`` before the clock (``time.perf_counter``) is read. Every method first runs
-``warmup`` untimed iterations per mode; then ``repeats`` timed iterations run round-robin over the methods,
-so all methods see the same machine state. Per method and mode the median iteration time gives
+system would) or ``batch_size`` frames per stream (batched throughput) through the stages of :data:`STAGES`:
+``decode`` (the next frame(s) of each stream the method needs, decoded from the dataset's videos by
+``Sequence.frames``, cycling through the split's sequences in order, each stream on its own reader, so
+paired alignment is not kept, which does not change the cost), ``preprocess`` (letterbox to the stream's
+input size, ImageNet normalisation, copy to the device), ``forward`` (one network per stream, float32,
+optionally bf16 autocast), ``postprocess`` (``select_detection``: the selected detection, box and variances
+mapped back to original pixels) and ``fusion`` (:func:`uavfuse.fusion.methods.decide`, the code the
+evaluation runs: the streams' opinions, the method's operator, DMS selection and the output gate, vectorised
+in torch over the batch on the device). Everything runs under ``torch.inference_mode``; on CUDA each stage
+boundary calls ``torch.cuda.synchronize`` before the clock (``time.perf_counter``) is read. Every method
+first runs ``warmup`` untimed iterations per mode; then ``repeats`` timed iterations run round-robin over
+the methods, so all methods see the same machine state. Per method and mode the median iteration time gives
 ``fps = frames per iteration / median time``; per-stage costs are medians too.
 
 **Summary scalars** (batch-1 latency mode, from the same run): ``dual_single_ratio`` = dual-stream time per
@@ -54,16 +54,15 @@ from uavfuse.detector import YOLOv5, count_parameters, flops, resolve_device, se
 from uavfuse.detector.model import NETWORK_STRIDE
 from uavfuse.detector.postprocess import FrameDetections
 from uavfuse.errors import ConfigError, DatasetError
-from uavfuse.evidential import GateMLP, Opinion
+from uavfuse.evidential import GateMLP
 from uavfuse.fusion.methods import (
     FUSION_ORDER,
     METHODS,
     STREAM_METHODS,
-    encode,
-    fused_opinion,
-    gate_signal,
+    StreamOutputs,
+    decide,
     method_modalities,
-    ranking_score,
+    required_modalities,
 )
 
 STAGES = ("decode", "preprocess", "forward", "postprocess", "fusion")
@@ -80,16 +79,6 @@ TABLE_COLUMNS = (
     "fusion_share_latency",
     "fusion_share_throughput",
 )
-
-
-# --- which streams a method runs --------------------------------------------------------------------------
-def method_streams(method: str, available: Sequence[str] = FUSION_ORDER) -> tuple[str, ...]:
-    """The streams ``method`` runs, in the order fusion and DMS see them (``apply_method``'s order):
-    ``ir``/``rgb`` their own stream; fused methods :data:`FUSION_ORDER` first, then any other of
-    ``available``."""
-    if method not in METHODS:
-        raise ConfigError(f"unknown method {method!r}; expected one of {METHODS}")
-    return method_modalities(method, available)
 
 
 def _short(modality: str) -> str:
@@ -135,8 +124,8 @@ def measure_models(
     gflops: dict[str, float] = {}
     rows = {}
     for method in methods:
-        streams = method_streams(method, tuple(models))
-        needed = streams if method in STREAM_METHODS else tuple(dict.fromkeys((*FUSION_ORDER, *streams)))
+        streams = method_modalities(method, tuple(models))
+        needed = required_modalities(method, tuple(models))
         if any(m not in models or m not in hw for m in needed):
             raise ConfigError(
                 f"method {method!r} needs a model and an input size for {list(needed)}; "
@@ -155,62 +144,10 @@ def measure_models(
 
 
 # --- fusion on the device ---------------------------------------------------------------------------------
-class FusedFrames(NamedTuple):
-    """A method's per-frame decision, tensors over the batch B on the detections' device and dtype.
-
-    belief [B, 2] and uncertainty [B]: the fused opinion (``dms``: the selected stream's); source int64 [B]:
-    index into ``modalities`` of the stream whose box is used (DMS), −1 when none detected; box [B, 4] that
-    stream's ``box_xywh`` (centre x, y, w, h in its original pixels; NaN when none); score [B]:
-    P_fused(uav) (``dms``: −σ̂²); emitted bool [B]: the output gate (a box, b(uav) > b(bg), gate signal < θ).
-    """
-
-    modalities: tuple[str, ...]
-    belief: Tensor
-    uncertainty: Tensor
-    source: Tensor
-    box: Tensor
-    score: Tensor
-    emitted: Tensor
-
-
-def fuse_detections(
-    method: str,
-    detections: Mapping[str, FrameDetections],
-    *,
-    lam: float = 1.0,
-    encoding: str = "vacuous",
-    gate: nn.Module | None = None,
-    theta: float = 0.5,
-) -> FusedFrames:
-    """``method`` on the streams' selected detections of a batch (``select_detection`` output per modality),
-    in torch on their device: the same decisions as :func:`uavfuse.fusion.methods.apply_method` on the
-    equivalent records, plus the output gate at ``theta``. ``gate`` is required for ``gated``."""
-    modalities = method_streams(method, tuple(detections))
-    needed = modalities if method in STREAM_METHODS else tuple(dict.fromkeys((*FUSION_ORDER, *modalities)))
-    if any(m not in detections for m in needed):
-        raise ConfigError(
-            f"method {method!r} needs the detections of {list(needed)}; got {sorted(detections)}"
-        )
-    dets = [detections[m] for m in modalities]
-    opinions = {
-        m: encode(Opinion(d.belief, d.uncertainty), d.objectness, d.detected, encoding)
-        for m, d in zip(modalities, dets, strict=True)
-    }
-    detected = torch.stack([d.detected for d in dets], dim=1)  # [B, M]
-    sigma2 = torch.stack([d.sigma2 for d in dets], dim=1)
-    any_detected = detected.any(dim=1)
-    best = torch.where(detected, sigma2, torch.inf).argmin(dim=1)  # ties: the first in modalities order
-    source = torch.where(any_detected, best, -1)
-    pick = source.clamp_min(0)
-    rows = torch.arange(len(source), device=source.device)
-    box = torch.stack([d.box_xywh for d in dets], dim=1)[rows, pick]
-    box = torch.where(any_detected[:, None], box, torch.nan)
-    chosen_sigma2 = torch.where(any_detected, sigma2[rows, pick], torch.inf)
-    fused = fused_opinion(method, opinions, modalities, source, lam=lam, gate=gate)
-    belief, uncertainty = fused.belief, fused.uncertainty
-    score = ranking_score(method, fused, chosen_sigma2)
-    emitted = any_detected & (belief[:, 0] > belief[:, 1]) & (gate_signal(method, fused) < theta)
-    return FusedFrames(modalities, belief, uncertainty, source, box, score, emitted)
+def as_stream_outputs(detections: FrameDetections) -> StreamOutputs:
+    """A stream's selected detections (``select_detection``) as the fusion's per-frame inputs."""
+    d = detections
+    return StreamOutputs(d.detected, d.box_xywh, d.objectness, d.belief, d.uncertainty, d.sigma2)
 
 
 # --- frames in, network inputs out ------------------------------------------------------------------------
@@ -285,7 +222,7 @@ class StreamingPipeline:
 
     def iteration(self, method: str, batch: int) -> np.ndarray:
         """``batch`` frames per stream through ``method`` once: seconds per stage (:data:`STAGES`) [5]."""
-        streams = method_streams(method, tuple(self.models))
+        streams = required_modalities(method, tuple(self.models))
         laps = np.empty(len(STAGES))
         amp = torch.autocast(self.device.type, dtype=torch.bfloat16) if self.bf16 else nullcontext()
         clock = _Clock(self.device)
@@ -308,9 +245,8 @@ class StreamingPipeline:
             for m in streams
         }
         laps[3] = clock.lap()
-        fuse_detections(
-            method, detections, lam=self.lam, encoding=self.encoding, gate=self.gate, theta=self.theta
-        )
+        streams = {m: as_stream_outputs(d) for m, d in detections.items()}
+        decide(method, streams, lam=self.lam, encoding=self.encoding, gate=self.gate).emitted(self.theta)
         laps[4] = clock.lap()
         return laps
 
@@ -450,11 +386,11 @@ def run_bench(
     if not methods:
         raise ConfigError("bench needs at least one method")
     for method in methods:
-        method_streams(method)
+        method_modalities(method, FUSION_ORDER)
     batch_size = _positive_int("batch_size", batch_size, 1)
     warmup = _positive_int("warmup", warmup, 0)
     repeats = _positive_int("repeats", repeats, 1)
-    needed = sorted({m for method in methods for m in method_streams(method)})
+    needed = sorted({m for method in methods for m in required_modalities(method, FUSION_ORDER)})
     missing = [m for m in needed if m not in models]
     if missing:
         raise ConfigError(f"methods {list(methods)} need models for {missing}; got {sorted(models)}")

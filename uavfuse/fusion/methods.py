@@ -1,8 +1,11 @@
-"""Every method of the study applied to paired frames at once (DESIGN.md §3), vectorised over frames.
+"""Every method of the study on a batch of frames (DESIGN.md §3): one torch implementation, vectorised.
 
-A method turns the streams' frame opinions into one :class:`MethodOutput`: a fused opinion, the
-signal the uncertainty gate compares with θ_cls, the ranking score for AP, and the box chosen by
-dynamic modality selection (DMS: the detecting stream with the lower σ̂²; boxes are never averaged).
+:func:`decide` turns the streams' per-frame outputs (:class:`StreamOutputs`, tensors over N frames,
+from records or from live detections) into one :class:`Decisions`: a fused opinion, the signal the
+uncertainty gate compares with θ_cls, the ranking score for AP, and the box chosen by dynamic modality
+selection (DMS: the detecting stream with the lower σ̂²; ties to the first in fusion order; boxes are
+never averaged). :func:`apply_method` runs it on :class:`~uavfuse.records.paired.PairedFrames` (the
+evaluation); the bench runs it on the detector's :class:`~uavfuse.detector.FrameDetections`.
 
 - ``ir`` / ``rgb``: that stream's own opinion and box; gate signal u.
 - ``naive``, ``abf``, ``dbf``, ``dbf_doc``: ``uavfuse.evidential.fuse`` over the streams in
@@ -12,21 +15,24 @@ dynamic modality selection (DMS: the detecting stream with the lower σ̂²; box
   the score is −σ̂² of the selected stream.
 
 Scores: P_fused(uav) = b_fused(uav) + u_fused / 2 for every belief method. ``encoding="objectness"``
-moves (1 − o)·b_uav into background belief on each stream's detected frames before fusion.
+moves (1 − o)·b_uav into background belief on each stream's detected frames before fusion. The output
+gate (:meth:`Decisions.emitted`): a box exists, b(uav) > b(bg) and the gate signal < θ.
 """
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import Opinion, encode_opinion, fuse, gated_fusion
-from uavfuse.records.paired import PairedFrames
+from uavfuse.records.paired import PairedFrames, StreamFrames
 
 STREAM_METHODS = {"ir": "infrared", "rgb": "visible"}
 BELIEF_FUSION = ("naive", "abf", "dbf", "dbf_doc")
@@ -34,50 +40,59 @@ METHODS = ("ir", "rgb", *BELIEF_FUSION, "gated", "dms")
 FUSION_ORDER = ("visible", "infrared")
 UNCERTAINTY_GATED = ("ir", "rgb", "abf", "dbf", "dbf_doc", "dms")
 
-GateFn = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
+GateFn = Callable[[Tensor, Tensor], Tensor]
 
 
-@dataclass(frozen=True)
-class MethodOutput:
-    """A method's per-frame output (N paired frames).
+class StreamOutputs(NamedTuple):
+    """One stream's per-frame outputs, tensors over N frames on one device: detected bool [N]; box
+    [N, 4] in the stream's pixels (NaN when not detected); objectness [N] (any value when not detected);
+    belief [N, 2] ``[uav, background]`` and uncertainty [N] (the vacuous opinion when not detected);
+    sigma2 [N] (+inf when not detected)."""
 
-    belief float64[N, 2], uncertainty float64[N]: the fused opinion (for ``dms`` the selected stream's);
-    gate_signal float64[N]: compared with θ_cls (emit iff < θ); score float64[N]: ranking score for AP;
-    source int64[N]: index into ``modalities`` of the stream whose box is used, −1 when none detected;
-    box float64[N, 4] (NaN when source = −1), sigma2 float64[N] (+inf when none), in that stream's pixels.
-    """
+    detected: Tensor
+    box: Tensor
+    objectness: Tensor
+    belief: Tensor
+    uncertainty: Tensor
+    sigma2: Tensor
 
-    method: str
+    @classmethod
+    def of(cls, stream: StreamFrames) -> StreamOutputs:
+        """The records' numpy arrays of one stream, viewed as tensors (no copy)."""
+        return cls(
+            *(
+                torch.from_numpy(getattr(stream, f))
+                for f in ("detected", "box", "objectness", "belief", "uncertainty", "sigma2")
+            )
+        )
+
+
+def says_uav(belief: Tensor) -> Tensor:
+    """The class condition b(uav) > b(bg), [...]."""
+    return belief[..., 0] > belief[..., 1]
+
+
+class Decisions(NamedTuple):
+    """A method's per-frame decisions (tensors over N frames): belief [N, 2] and uncertainty [N] (the
+    fused opinion; ``dms``: the selected stream's); gate_signal [N] (compared with θ_cls); score [N]
+    (AP's ranking score); source int64 [N] (index into ``modalities`` of the stream whose box is used,
+    −1 when none detected); box [N, 4] and sigma2 [N] of that stream (NaN / +inf when none)."""
+
     modalities: tuple[str, ...]
-    belief: np.ndarray
-    uncertainty: np.ndarray
-    gate_signal: np.ndarray
-    score: np.ndarray
-    source: np.ndarray
-    box: np.ndarray
-    sigma2: np.ndarray
+    belief: Tensor
+    uncertainty: Tensor
+    gate_signal: Tensor
+    score: Tensor
+    source: Tensor
+    box: Tensor
+    sigma2: Tensor
 
-    @property
-    def has_box(self) -> np.ndarray:
-        return self.source >= 0
-
-    @property
-    def says_uav(self) -> np.ndarray:
-        """The class condition b(uav) > b(bg)."""
-        return self.belief[:, 0] > self.belief[:, 1]
-
-    @functools.cached_property
-    def projected(self) -> np.ndarray:
-        """float64[N, 2]: the projected probability P = b + u / K of the method's opinion."""
-        opinion = Opinion(torch.from_numpy(self.belief), torch.from_numpy(self.uncertainty))
-        return opinion.projected().numpy()
-
-    def emitted(self, theta: float) -> np.ndarray:
-        """bool[N]: the output gate — a box exists, b(uav) > b(bg) and gate_signal < θ."""
-        return self.has_box & self.says_uav & (self.gate_signal < theta)
+    def emitted(self, theta: float) -> Tensor:
+        """bool [N]: the output gate — a box exists, b(uav) > b(bg) and gate_signal < θ."""
+        return (self.source >= 0) & says_uav(self.belief) & (self.gate_signal < theta)
 
 
-def encode(opinion: Opinion, objectness: torch.Tensor, detected: torch.Tensor, encoding: str) -> Opinion:
+def encode(opinion: Opinion, objectness: Tensor, detected: Tensor, encoding: str) -> Opinion:
     """A stream's frame opinion under ``encoding`` (``vacuous``: as recorded; ``objectness``: see module)."""
     try:
         return encode_opinion(opinion, objectness, detected, encoding)
@@ -85,48 +100,48 @@ def encode(opinion: Opinion, objectness: torch.Tensor, detected: torch.Tensor, e
         raise ConfigError(str(err)) from err
 
 
+def stream_opinion(stream: StreamOutputs, encoding: str) -> Opinion:
+    """One stream's frame opinion under ``encoding``."""
+    return encode(Opinion(stream.belief, stream.uncertainty), stream.objectness, stream.detected, encoding)
+
+
 def stream_opinions(paired: PairedFrames, encoding: str) -> dict[str, Opinion]:
     """Each stream's frame opinion (float64 tensors) under ``encoding``."""
-    return {
-        m: encode(
-            Opinion(torch.from_numpy(s.belief), torch.from_numpy(s.uncertainty)),
-            torch.from_numpy(s.objectness),
-            torch.from_numpy(s.detected),
-            encoding,
-        )
-        for m, s in paired.streams.items()
-    }
+    return {m: stream_opinion(StreamOutputs.of(s), encoding) for m, s in paired.streams.items()}
 
 
-def select_modality(paired: PairedFrames, modalities: tuple[str, ...]) -> np.ndarray:
-    """DMS: int64[N] index into ``modalities`` of the detecting stream with the lowest σ̂², −1 if none.
-    Ties go to the first in ``modalities`` order."""
-    sigma2 = np.stack([paired.stream(m).sigma2 for m in modalities], axis=1)
-    detected = np.stack([paired.stream(m).detected for m in modalities], axis=1)
-    best = np.argmin(np.where(detected, sigma2, np.inf), axis=1)
-    return np.where(detected.any(axis=1), best, -1).astype(np.int64)
+def check_method(method: str) -> str:
+    if method not in METHODS:
+        raise ConfigError(f"unknown method {method!r}; expected one of {METHODS}")
+    return method
 
 
-def _gather(paired: PairedFrames, modalities: tuple[str, ...], source: np.ndarray, field: str) -> np.ndarray:
-    values = np.stack([getattr(paired.stream(m), field) for m in modalities], axis=1)
-    picked = values[np.arange(len(source)), np.maximum(source, 0)]
-    fill = np.inf if field == "sigma2" else np.nan
-    mask = (source < 0).reshape((-1,) + (1,) * (picked.ndim - 1))
-    return np.where(mask, fill, picked)
+def method_modalities(method: str, available: Sequence[str]) -> tuple[str, ...]:
+    """The streams a method reads, in fusion order (:data:`FUSION_ORDER` first, then any others)."""
+    if check_method(method) in STREAM_METHODS:
+        return (STREAM_METHODS[method],)
+    return tuple(m for m in FUSION_ORDER if m in available) + tuple(
+        m for m in available if m not in FUSION_ORDER
+    )
+
+
+def required_modalities(method: str, available: Sequence[str]) -> tuple[str, ...]:
+    """The streams ``method`` cannot run without: its own (``ir``/``rgb``), else both of FUSION_ORDER."""
+    modalities = method_modalities(method, available)
+    return modalities if method in STREAM_METHODS else tuple(dict.fromkeys((*FUSION_ORDER, *modalities)))
 
 
 def fused_opinion(
     method: str,
     opinions: Mapping[str, Opinion],
     modalities: tuple[str, ...],
-    source: torch.Tensor,
+    source: Tensor,
     *,
     lam: float = 1.0,
     gate: GateFn | None = None,
 ) -> Opinion:
-    """The method's opinion per frame from the streams' ``opinions`` (batch [N]); ``source`` int64[N]
-    indexes ``modalities`` (−1: no stream detected) and serves ``dms``. Shared by the evaluation (records)
-    and the streaming path (``uavfuse.bench``), so both make the same decisions."""
+    """The method's opinion per frame from the streams' ``opinions`` (batch [N]); ``source`` int64 [N]
+    indexes ``modalities`` (−1: no stream detected) and serves ``dms``."""
     if method in STREAM_METHODS:
         return opinions[modalities[0]]
     if method in BELIEF_FUSION:
@@ -146,23 +161,89 @@ def fused_opinion(
     return Opinion(torch.where(none[:, None], 0.0, belief), torch.where(none, 1.0, uncertainty))
 
 
-def gate_signal(method: str, opinion: Opinion) -> torch.Tensor:
+def gate_signal(method: str, opinion: Opinion) -> Tensor:
     """What the output gate compares with θ_cls: u, or 1 − b(uav) for ``naive`` and ``gated``."""
     return opinion.uncertainty if method in UNCERTAINTY_GATED else 1.0 - opinion.belief[..., 0]
 
 
-def ranking_score(method: str, opinion: Opinion, sigma2: torch.Tensor) -> torch.Tensor:
+def ranking_score(method: str, opinion: Opinion, sigma2: Tensor) -> Tensor:
     """AP's ranking score: P(uav) = b(uav) + u / 2, or −σ̂² of the selected box for ``dms``."""
     return -sigma2 if method == "dms" else opinion.projected()[..., 0]
 
 
-def method_modalities(method: str, available) -> tuple[str, ...]:
-    """The streams a method reads, in fusion order (:data:`FUSION_ORDER` first, then any others)."""
-    if method in STREAM_METHODS:
-        return (STREAM_METHODS[method],)
-    return tuple(m for m in FUSION_ORDER if m in available) + tuple(
-        m for m in available if m not in FUSION_ORDER
+def decide(
+    method: str,
+    streams: Mapping[str, StreamOutputs],
+    *,
+    lam: float = 1.0,
+    encoding: str = "vacuous",
+    gate: GateFn | None = None,
+) -> Decisions:
+    """``method`` (one of :data:`METHODS`) on every frame of ``streams`` ({modality: outputs}); ``gate``
+    is required for ``gated``. ConfigError for an unknown method or a missing stream."""
+    modalities = method_modalities(method, tuple(streams))
+    needed = required_modalities(method, tuple(streams))
+    if any(m not in streams for m in needed):
+        raise ConfigError(f"method {method!r} needs the streams {list(needed)}; got {sorted(streams)}")
+    opinions = {m: stream_opinion(streams[m], encoding) for m in needed}
+    detected = torch.stack([streams[m].detected for m in modalities], dim=1)  # [N, M]
+    sigma2 = torch.stack([streams[m].sigma2 for m in modalities], dim=1)
+    any_detected = detected.any(dim=1)
+    best = torch.where(detected, sigma2, torch.inf).argmin(dim=1)  # ties: the first in modalities order
+    source = torch.where(any_detected, best, -1)
+    rows = torch.arange(len(source), device=source.device)
+    pick = source.clamp_min(0)
+    box = torch.stack([streams[m].box for m in modalities], dim=1)[rows, pick]
+    box = torch.where(any_detected[:, None], box, torch.nan)
+    chosen_sigma2 = torch.where(any_detected, sigma2[rows, pick], torch.inf)
+    fused = fused_opinion(method, opinions, modalities, source, lam=lam, gate=gate)
+    return Decisions(
+        modalities=modalities,
+        belief=fused.belief,
+        uncertainty=fused.uncertainty,
+        gate_signal=gate_signal(method, fused),
+        score=ranking_score(method, fused, chosen_sigma2),
+        source=source,
+        box=box,
+        sigma2=chosen_sigma2,
     )
+
+
+@dataclass(frozen=True)
+class MethodOutput:
+    """A method's per-frame output on N paired frames: :class:`Decisions` as numpy arrays (float64;
+    source int64; box and sigma2 in the source stream's pixels), for the evaluation's array metrics."""
+
+    method: str
+    modalities: tuple[str, ...]
+    belief: np.ndarray
+    uncertainty: np.ndarray
+    gate_signal: np.ndarray
+    score: np.ndarray
+    source: np.ndarray
+    box: np.ndarray
+    sigma2: np.ndarray
+
+    @property
+    def has_box(self) -> np.ndarray:
+        return self.source >= 0
+
+    @property
+    def says_uav(self) -> np.ndarray:
+        """The class condition b(uav) > b(bg)."""
+        return says_uav(torch.from_numpy(self.belief)).numpy()
+
+    @functools.cached_property
+    def projected(self) -> np.ndarray:
+        """float64[N, 2]: the projected probability P = b + u / K of the method's opinion."""
+        opinion = Opinion(torch.from_numpy(self.belief), torch.from_numpy(self.uncertainty))
+        return opinion.projected().numpy()
+
+    def emitted(self, theta: float) -> np.ndarray:
+        """bool[N]: the output gate (:meth:`Decisions.emitted`)."""
+        arrays = ("belief", "uncertainty", "gate_signal", "score", "source", "box", "sigma2")
+        decisions = Decisions(self.modalities, *(torch.from_numpy(getattr(self, a)) for a in arrays))
+        return decisions.emitted(theta).numpy()
 
 
 def apply_method(
@@ -173,22 +254,9 @@ def apply_method(
     encoding: str = "vacuous",
     gate: GateFn | None = None,
 ) -> MethodOutput:
-    """Run ``method`` (one of :data:`METHODS`) on all paired frames; ``gate`` is required for ``gated``."""
-    if method not in METHODS:
-        raise ConfigError(f"unknown method {method!r}; expected one of {METHODS}")
-    opinions = stream_opinions(paired, encoding)
-    modalities = method_modalities(method, tuple(paired.streams))
-    source = select_modality(paired, modalities)
-    fused = fused_opinion(method, opinions, modalities, torch.from_numpy(source), lam=lam, gate=gate)
-    sigma2 = _gather(paired, modalities, source, "sigma2")
-    return MethodOutput(
-        method=method,
-        modalities=modalities,
-        belief=fused.belief.numpy(),
-        uncertainty=fused.uncertainty.numpy(),
-        gate_signal=gate_signal(method, fused).numpy(),
-        score=ranking_score(method, fused, torch.from_numpy(sigma2)).numpy(),
-        source=source,
-        box=_gather(paired, modalities, source, "box"),
-        sigma2=sigma2,
-    )
+    """:func:`decide` on all paired frames; ``gate`` is required for ``gated``."""
+    check_method(method)
+    streams = {m: StreamOutputs.of(s) for m, s in paired.streams.items()}
+    d = decide(method, streams, lam=lam, encoding=encoding, gate=gate)
+    arrays = {name: getattr(d, name).numpy() for name in Decisions._fields if name != "modalities"}
+    return MethodOutput(method=method, modalities=d.modalities, **arrays)
