@@ -56,6 +56,7 @@ from uavfuse.detector.loss import (  # noqa: E402
     STAGE_COMPONENTS,
     DetectionLoss,
     EvidentialSamples,
+    LossConfig,
     select_evidential_anchors,
 )
 from uavfuse.detector.postprocess import (  # noqa: E402
@@ -76,6 +77,7 @@ __all__ += [
     "AnchorGeometry",
     "Assignment",
     "DetectionLoss",
+    "LossConfig",
     "Detections",
     "EvidentialSamples",
     "FlatPredictions",

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
@@ -175,6 +176,27 @@ def _targets_per_image(targets: Tensor, batch: int) -> tuple[Tensor, Tensor]:
     return boxes, valid
 
 
+@dataclass
+class LossConfig:
+    """Loss weights and EDL sampling of :class:`DetectionLoss` (YOLOv5's hyp names; DESIGN.md §3):
+    ``box``, ``obj``, ``cls`` (λ_box 0.05, λ_obj 1.0, λ_cls 0.5 at 3 levels and 80 classes, rescaled like
+    YOLOv5), ``var`` (λ_var of the Gaussian NLL), ``evi`` (λ_evi of the EDL loss), ``edl_form``
+    (log | digamma | mse), ``neg_ratio`` background anchors per positive, ``hard_fraction`` of them the
+    hardest, ``ignore_iou`` (no background anchor above this IoU with a target), ``anchor_t`` (YOLOv5's
+    anchor-matching ratio)."""
+
+    box: float = 0.05
+    obj: float = 1.0
+    cls: float = 0.5
+    var: float = 0.1
+    evi: float = 1.0
+    edl_form: str = "log"
+    neg_ratio: int = 3
+    hard_fraction: float = 0.5
+    ignore_iou: float = 0.5
+    anchor_t: float = 4.0
+
+
 class DetectionLoss(nn.Module):
     """The detector's training loss (module docs); build with :meth:`from_model`.
 
@@ -192,20 +214,16 @@ class DetectionLoss(nn.Module):
         *,
         components: Iterable[str] = STAGE_COMPONENTS["baseline"],
         img_size: int | None = None,
-        anchor_t: float = 4.0,
-        box_weight: float = 0.05,
-        obj_weight: float = 1.0,
-        cls_weight: float = 0.5,
-        var_weight: float = 0.1,
-        evi_weight: float = 1.0,
+        config: LossConfig | None = None,
         balance: Sequence[float] | None = None,
-        edl_form: str = "log",
-        neg_ratio: int = 3,
-        hard_fraction: float = 0.5,
-        ignore_iou: float = 0.5,
         generator: torch.Generator | None = None,
     ) -> None:
         super().__init__()
+        config = LossConfig() if config is None else config
+        box_weight, obj_weight, cls_weight = config.box, config.obj, config.cls
+        var_weight, evi_weight, edl_form = config.var, config.evi, config.edl_form
+        neg_ratio, hard_fraction, ignore_iou = config.neg_ratio, config.hard_fraction, config.ignore_iou
+        anchor_t = config.anchor_t
         self.components = tuple(components)
         unknown = [c for c in self.components if c not in COMPONENTS]
         if unknown or not self.components:

@@ -116,6 +116,18 @@ def check_method(method: str) -> str:
     return method
 
 
+def gate_inputs(paired: PairedFrames, encoding: str) -> tuple[Tensor, Tensor, Tensor]:
+    """What the ``gated`` method's gate reads and learns from on paired frames: b_rgb [N, 2] and b_ir
+    [N, 2] (float32, under ``encoding``) and presence [N] (float32: present in either modality)."""
+    opinions = stream_opinions(paired, encoding)
+    present = np.logical_or(paired.stream("visible").gt_exist, paired.stream("infrared").gt_exist)
+    return (
+        opinions["visible"].belief.float(),
+        opinions["infrared"].belief.float(),
+        torch.from_numpy(present.astype(np.float32)),
+    )
+
+
 def method_modalities(method: str, available: Sequence[str]) -> tuple[str, ...]:
     """The streams a method reads, in fusion order (:data:`FUSION_ORDER` first, then any others)."""
     if check_method(method) in STREAM_METHODS:

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from uavfuse.detector.loss import STAGE_COMPONENTS, DetectionLoss
+from uavfuse.detector.loss import STAGE_COMPONENTS, DetectionLoss, LossConfig
 from uavfuse.detector.model import YOLOv5
 from uavfuse.detector.postprocess import detect_frames
 from uavfuse.errors import ConfigError
@@ -50,22 +50,6 @@ from uavfuse.stages.common import (
     set_frozen_norm_eval,
     warmup_steps,
 )
-
-
-@dataclass
-class LossConfig:
-    """Loss weights and EDL sampling (see :class:`uavfuse.detector.loss.DetectionLoss`)."""
-
-    box: float = 0.05
-    obj: float = 1.0
-    cls: float = 0.5
-    var: float = 0.1
-    evi: float = 1.0
-    edl_form: str = "log"
-    neg_ratio: int = 3
-    hard_fraction: float = 0.5
-    ignore_iou: float = 0.5
-    anchor_t: float = 4.0
 
 
 @dataclass
@@ -119,20 +103,8 @@ class BaselineStage(L.LightningModule):
         self.conf_thres = float(conf_thres)
         self.total_steps = self._budget()
         self.schedule = self.build_schedule()
-        loss = cfg.loss
         self.loss_fn = DetectionLoss.from_model(
-            model,
-            components=STAGE_COMPONENTS[self.stage],
-            box_weight=loss.box,
-            obj_weight=loss.obj,
-            cls_weight=loss.cls,
-            var_weight=loss.var,
-            evi_weight=loss.evi,
-            edl_form=loss.edl_form,
-            neg_ratio=loss.neg_ratio,
-            hard_fraction=loss.hard_fraction,
-            ignore_iou=loss.ignore_iou,
-            anchor_t=loss.anchor_t,
+            model, components=STAGE_COMPONENTS[self.stage], config=cfg.loss
         )
         self.set_phase(0)
         self.ema = ModelEMA(model, cfg.ema_decay, cfg.ema_tau)

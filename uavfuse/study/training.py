@@ -42,11 +42,14 @@ from lightning.pytorch.callbacks import Callback, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
+from torch.utils.data import TensorDataset
 
 from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
 from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import ENCODINGS, GateMLP
+from uavfuse.fusion.methods import gate_inputs
+from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
 from uavfuse.stages.evidential import EvidentialConfig, EvidentialStage
@@ -57,8 +60,6 @@ from uavfuse.stages.gate import (
     GateStage,
     gate_bce,
     gate_loader,
-    gate_tensors,
-    gate_training_table,
 )
 from uavfuse.stages.gaussian import GaussianConfig, GaussianStage
 from uavfuse.study.artifacts import Artifact, ArtifactStore, artifact_key
@@ -456,8 +457,8 @@ def _fit_gate(
     callbacks: Sequence[Callback],
 ) -> dict[str, Any]:
     gate_cfg = settings.train.gate
-    table = gate_training_table(read_records(records[RGB].path), read_records(records[IR].path), encoding)
-    data = gate_tensors(table)
+    paired = pair_records({RGB: read_records(records[RGB].path), IR: read_records(records[IR].path)})
+    data = TensorDataset(*gate_inputs(paired, encoding))
     L.seed_everything(seed, workers=True, verbose=False)
     module = GateStage(gate_cfg)
     initial = float(gate_bce(module.gate, *data.tensors).detach())
@@ -486,7 +487,7 @@ def _fit_gate(
     return {
         "gate": {"num_classes": 2, "hidden": gate_cfg.hidden},
         "weights": WEIGHTS_FILE,
-        "frames": len(table),
+        "frames": paired.num_frames,
         "bce_initial": initial,
         "bce_final": final,
         "mlflow_run_id": None if logger is None else logger.run_id,
