@@ -1,44 +1,16 @@
 # The study (`uavfuse run`): train both streams per seed, record, fuse, evaluate, report.
-# Base = the study's settings (DESIGN.md §3); experiments/<name>.yaml state only their deltas and are
-# selected with `experiment=<name>` (default: the CPU demo). Schema: uavfuse.study.driver.
+# Every key and its default is declared once in the schema (uavfuse.config.StudyConfig, registered as
+# study_schema); this file only selects the group options of the study's settings (DESIGN.md §3), and
+# experiments/<name>.yaml state only their deltas (`experiment=<name>`, default: the CPU demo).
 defaults:
-  - data: default
+  - study_schema
   - model: yolov5s
   - train: paper
   - trainer: cpu
-  - logger: mlflow
-  - eval: default
-  - paths: default
   - synth@dataset.synth: default
   - _self_
   - experiment: default
-
-study: default          # the MLflow experiment and reports/<study>/ folder; each experiment file names itself
-seeds: [0, 1, 2]
-modalities: [infrared, visible]
-stream_workers: 1         # processes training (seed, modality) streams side by side, cores split between them
-img_size:                 # network input [H, W] per modality; null = the study's (IR 512x640, RGB 640x640)
-  infrared: null
-  visible: null
-
-phase: all                # all | train | eval (a sweep's two phases; eval jobs never train)
-
-dataset:
-  generate: true          # generate the synthetic set (dataset.synth) when data.root holds no dataset
-
-bench:
-  enabled: true
-  split: test
-  batch_size: 8
-  warmup: 3
-  repeats: 10
-
-report:
-  enabled: true
-
-logger:
-  experiment_name: ${study}
-  tracking_uri: sqlite:///${paths.root}/mlflow.db
+  - debug: null
 
 hydra:
   callbacks:

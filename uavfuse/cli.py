@@ -162,7 +162,7 @@ def main() -> None:
         raise SystemExit(2)
     import hydra
 
-    from uavfuse.data.synth.config import register_configs
+    from uavfuse.config import register_configs
 
     register_configs()
     task = globals()[command.target]

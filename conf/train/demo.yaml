@@ -9,16 +9,12 @@ defaults:
   - paper
   - _self_
 
-precision: 32-true
-
 baseline:
   epochs: null
   max_steps: 500
-  batch_size: 16
   accumulate: 1
   optim:
-    warmup_epochs: 0.0
-    warmup_min_steps: 100
+    warmup_epochs: 0.0          # warm-up = warmup_min_steps (100) optimizer steps
   ema_tau: 120.0
   validate: false
 
@@ -40,5 +36,4 @@ evidential:
   validate: false
 
 gate:
-  epochs: 20
   record_stride: 4            # the gate learns from every 4th train frame (train-split inference is 4x cheaper)

@@ -1,7 +1,1 @@
-# Hardware and bookkeeping (schema: uavfuse.study.training.TrainerConfig); never part of an artifact key.
-accelerator: cpu
-devices: 1
-progress_bar: true
-log_every_n_steps: 10
-checkpoint_every_n_steps: 200   # last.ckpt cadence (optimizer steps): what a killed stage resumes from
-infer_batch_size: 32
+# The CPU: the schema's defaults (uavfuse.config.TrainerConfig); never part of an artifact key.

@@ -1,4 +1,4 @@
-# Multi-GPU training of one stage with Lightning DDP on one node (schema: uavfuse.study.training.TrainerConfig).
+# Multi-GPU training of one stage with Lightning DDP on one node (uavfuse.config.TrainerConfig).
 # Use with a Slurm launcher that grants the GPUs, e.g. hydra.launcher.gpus_per_node=4 and
 # hydra.launcher.tasks_per_node=4 (one process per GPU, as Lightning's SLURM environment expects).
 defaults:

@@ -9,7 +9,7 @@ import torch
 from omegaconf import OmegaConf
 
 from uavfuse.data import AntiUAVDataset
-from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
+from uavfuse.data.datamodule import StreamDataModule
 from uavfuse.data.letterbox import scale_boxes_to_input
 from uavfuse.data.synth import generate_dataset
 
@@ -21,15 +21,6 @@ def synth_root(tmp_path_factory):
     root = tmp_path_factory.mktemp("synth") / "tiny"
     generate_dataset(OmegaConf.load(CONF / "synth" / "tiny.yaml"), root, progress=False)
     return root
-
-
-def test_data_config_file_fits_the_schema(tmp_path):
-    node = OmegaConf.merge(
-        OmegaConf.structured(StreamDataConfig), OmegaConf.load(CONF / "data" / "default.yaml")
-    )
-    node.root, node.cache_dir = str(tmp_path), str(tmp_path / "cache")
-    cfg = as_stream_config(node)
-    assert cfg.num_workers == 2 and cfg.modality == "infrared"
 
 
 @pytest.mark.parametrize("modality", ["infrared", "visible"])

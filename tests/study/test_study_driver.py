@@ -7,9 +7,10 @@ import time
 import pytest
 from omegaconf import OmegaConf
 
+from uavfuse.config import EvalConfig
 from uavfuse.errors import ConfigError
 from uavfuse.study.artifacts import ArtifactStore
-from uavfuse.study.evaluations import EvalConfig, eval_jobs
+from uavfuse.study.evaluations import eval_jobs
 from uavfuse.study.streams import _die_with_parent, build_streams
 
 

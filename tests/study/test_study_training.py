@@ -20,8 +20,9 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from lightning.pytorch.callbacks import Callback
-from omegaconf import OmegaConf, open_dict
+from omegaconf import OmegaConf
 
+from uavfuse.config import register_configs
 from uavfuse.data import AntiUAVDataset, write_attributes_sidecar
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.data.synth.writer import generate_dataset
@@ -71,28 +72,24 @@ def write_tiny_split(root: Path) -> Path:
 
 
 def smoke_config(root: Path, tmp: Path):
-    """The group presets composed from conf/ (train=smoke, model=tiny at width 0.125, trainer=cpu,
-    logger=mlflow) plus a data group for the tiny synthetic split (64x96 input, as experiments/smoke)."""
+    """The group presets composed from conf/ (train=smoke, model=tiny at width 0.125, trainer=cpu) plus
+    a data group for the tiny synthetic split (64x96 input, as experiments/smoke) and an MLflow logger."""
     overrides = [
-        "+train=smoke",
-        "+model=tiny",
-        "+trainer=cpu",
-        "+logger=mlflow",
-        "model.width_multiple=0.125",
+        "train=smoke",
+        "model=tiny",
+        "trainer=cpu",
+        "experiment=smoke",
+        "model.anchors=auto",
         "model.anchors_per_level=2",  # the tiny split has only 5 distinct box sizes
     ]
+    register_configs()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(overrides=overrides)
-    with open_dict(cfg):
-        cfg.data = {
-            "root": str(root),
-            "img_size": [64, 96],
-            "num_workers": 0,
-            "cache_dir": str(tmp / "cache"),
-        }
-        cfg.logger.tracking_uri = f"sqlite:///{tmp / 'mlflow.db'}"
-        cfg.trainer.progress_bar = False
-        cfg.trainer.log_every_n_steps = 1
+        cfg = compose(config_name="config", overrides=overrides)
+    data = {"root": str(root), "img_size": [64, 96], "num_workers": 0, "cache_dir": str(tmp / "cache")}
+    cfg.data = OmegaConf.merge(cfg.data, data)
+    cfg.logger.tracking_uri = f"sqlite:///{tmp / 'mlflow.db'}"
+    cfg.trainer.progress_bar = False
+    cfg.trainer.log_every_n_steps = 1
     return cfg
 
 
@@ -196,7 +193,7 @@ def test_smoke_trains_every_stage_and_writes_records(smoke):
     runs = mlflow.MlflowClient(smoke["cfg"].logger.tracking_uri).search_runs(
         [
             mlflow.MlflowClient(smoke["cfg"].logger.tracking_uri)
-            .get_experiment_by_name("uavfuse")
+            .get_experiment_by_name(smoke["cfg"].logger.experiment_name)
             .experiment_id
         ]
     )

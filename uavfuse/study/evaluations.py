@@ -12,12 +12,13 @@ import dataclasses
 import itertools
 import logging
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from uavfuse.config import EvalConfig
 from uavfuse.data.synth.writer import MANIFEST as SYNTH_MANIFEST
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation import SPLITS, THETA_GRID, evaluate_method
@@ -38,20 +39,6 @@ from uavfuse.study.training import load_gate
 
 log = logging.getLogger(__name__)
 LAMBDA_METHODS = ("dbf", "dbf_doc")
-
-
-@dataclass
-class EvalConfig:
-    """Which evaluations a study runs (``conf/eval``). ``lambdas`` apply to dbf/dbf_doc only (the other
-    methods do not depend on λ and run once, tagged λ = ``default_lambda``); ``theta_cls`` is ``auto``
-    (calibrated on val) or a number in (0, 1]; ``acc_variant`` one of antiuav, edtc, sa."""
-
-    methods: list[str] = field(default_factory=lambda: list(METHODS))
-    lambdas: list[float] = field(default_factory=lambda: [1.0])
-    default_lambda: float = 1.0
-    encodings: list[str] = field(default_factory=lambda: ["vacuous"])
-    theta_cls: Any = "auto"
-    acc_variant: str = "antiuav"
 
 
 @dataclass(frozen=True)

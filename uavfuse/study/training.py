@@ -32,7 +32,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +44,7 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from torch.utils.data import TensorDataset
 
+from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig
 from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
 from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict
 from uavfuse.errors import ConfigError
@@ -52,16 +53,15 @@ from uavfuse.fusion.methods import gate_inputs
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
-from uavfuse.stages.evidential import EvidentialConfig, EvidentialStage
+from uavfuse.stages.evidential import EvidentialStage
 from uavfuse.stages.gate import (
     IR,
     RGB,
-    GateConfig,
     GateStage,
     gate_bce,
     gate_loader,
 )
-from uavfuse.stages.gaussian import GaussianConfig, GaussianStage
+from uavfuse.stages.gaussian import GaussianStage
 from uavfuse.study.artifacts import Artifact, ArtifactStore, artifact_key
 from uavfuse.study.mlflow_runs import default_tracking_uri, log_params
 
@@ -69,65 +69,10 @@ WEIGHTS_FILE = "weights.pt"
 LAST_CKPT = "last.ckpt"
 RUN_ID_FILE = "mlflow_run_id.txt"
 STREAM_STAGES = ("baseline", "gaussian", "evidential")
-PRECISIONS = ("32-true", "bf16-mixed", "16-mixed")
 # Data settings that only move bytes around or pick evaluation splits; they do not change what a stage learns.
 DATA_NOT_IN_KEY = ("num_workers", "pin_memory", "persistent_workers", "cache_dir", "val_split", "test_split")
 # Stage settings that only change what is logged.
 TRAIN_NOT_IN_KEY = ("val_every_steps", "validate")
-
-
-@dataclass
-class ModelConfig:
-    """Detector architecture (``conf/model``). ``anchors``: "default", "auto" or pixels [L][A][2]."""
-
-    name: str = "yolov5s"
-    depth_multiple: float = 0.33
-    width_multiple: float = 0.50
-    num_classes: int = 1
-    levels: list[int] = field(default_factory=lambda: [3, 4, 5])
-    anchors: Any = "default"
-    anchors_per_level: int = 3
-    evidence_activation: str = "relu"
-    init_from: str | None = None
-    conf_thres: float = 0.25
-
-
-@dataclass
-class TrainConfig:
-    """Training recipe of every stage (``conf/train``); ``precision`` is Lightning's (bf16-mixed on CPU)."""
-
-    precision: str = "32-true"
-    baseline: DetectorStageConfig = field(default_factory=DetectorStageConfig)
-    gaussian: GaussianConfig = field(default_factory=GaussianConfig)
-    evidential: EvidentialConfig = field(default_factory=EvidentialConfig)
-    gate: GateConfig = field(default_factory=GateConfig)
-
-    def __post_init__(self) -> None:
-        if self.precision not in PRECISIONS:
-            raise ConfigError(f"train.precision must be one of {PRECISIONS}, got {self.precision!r}")
-
-
-@dataclass
-class TrainerConfig:
-    """Hardware and bookkeeping (``conf/trainer``); none of it enters an artifact key."""
-
-    accelerator: str = "cpu"
-    devices: int = 1
-    progress_bar: bool = True
-    log_every_n_steps: int = 10
-    checkpoint_every_n_steps: int = 100
-    infer_batch_size: int = 32
-
-
-@dataclass
-class LoggerConfig:
-    """MLflow (``conf/logger``). ``tracking_uri`` None = ``sqlite:///<cwd>/mlflow.db``; ``tags`` go on
-    every run (e.g. git sha, study); ``enabled`` False trains without a logger."""
-
-    enabled: bool = True
-    tracking_uri: str | None = None
-    experiment_name: str = "uavfuse"
-    tags: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -331,6 +276,7 @@ def _trainer(
         enable_model_summary=False,
         log_every_n_steps=hw.log_every_n_steps,
         num_sanity_val_steps=0,
+        profiler=hw.profiler,
         default_root_dir=workdir,
         **val,
     )

@@ -1,0 +1,75 @@
+"""The root structured config: every key schema-checked at composition, each default stated once."""
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import ConfigCompositionException
+from omegaconf import OmegaConf
+
+from uavfuse.config import StudyConfig, TrainerConfig, register_configs
+from uavfuse.data.datamodule import StreamDataConfig, as_stream_config
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+GROUPS = ("data", "model", "train", "train.baseline", "trainer", "logger", "eval", "dataset", "dataset.synth",
+          "bench", "report", "paths")  # fmt: skip
+
+
+def compose_study(overrides=(), conf: Path = CONF):
+    register_configs()
+    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+@pytest.mark.parametrize("experiment", ["default", "smoke", "paper"])
+def test_every_experiment_composes_against_the_schema(experiment):
+    cfg = compose_study([f"experiment={experiment}"])
+    assert set(cfg) == {f.name for f in dataclasses.fields(StudyConfig)}
+    assert OmegaConf.is_struct(cfg)
+
+
+@pytest.mark.parametrize("group", [*GROUPS, None])
+def test_a_typo_in_any_group_fails_at_composition(group):
+    key = "typo_key" if group is None else f"{group}.typo_key"
+    with pytest.raises(ConfigCompositionException, match=key.replace(".", r"\.")):
+        compose_study(["experiment=smoke", f"{key}=1"])
+
+
+def test_a_typo_inside_an_experiment_file_fails(tmp_path):
+    conf = tmp_path / "conf"
+    shutil.copytree(CONF, conf, symlinks=False)
+    (conf / "experiment" / "typo.yaml").write_text("# @package _global_\nbench:\n  repeets: 3\n")
+    with pytest.raises(ConfigCompositionException, match="repeets"):
+        compose_study(["experiment=typo"], conf)
+
+
+def test_defaults_are_the_dataclasses_so_a_plain_mapping_gets_the_cli_values(tmp_path):
+    data = compose_study(["experiment=default"]).data
+    plain = as_stream_config(dict(root=str(tmp_path)))
+    for field in dataclasses.fields(StreamDataConfig):
+        if field.name not in ("root", "train_crop"):  # the demo sets its own training crops
+            assert data[field.name] == getattr(plain, field.name), field.name
+    assert compose_study().trainer.checkpoint_every_n_steps == TrainerConfig().checkpoint_every_n_steps
+    assert data.cache_dir == StreamDataConfig(root="x").cache_dir
+
+
+def _leaves(node, prefix=""):
+    if isinstance(node, dict):
+        for key, value in node.items():
+            yield from _leaves(value, f"{prefix}.{key}" if prefix else str(key))
+    else:
+        yield prefix, node
+
+
+@pytest.mark.parametrize("group", ["model", "train", "trainer"])
+def test_group_files_state_only_deltas(group):
+    """No option of a group restates a value of the schema's default it is merged onto."""
+    base = OmegaConf.to_container(OmegaConf.structured(StudyConfig))[group]
+    for path in sorted((CONF / group).glob("*.yaml")):
+        raw = OmegaConf.to_container(OmegaConf.load(path)) or {}
+        raw.pop("defaults", None)
+        for key, value in _leaves(raw):
+            default = OmegaConf.select(OmegaConf.create(base), key)
+            assert value != default, f"{path.name}: {key} = {value!r} restates the default"
