@@ -10,6 +10,7 @@ exercised), both streams at a 64x64 network input.
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -24,9 +25,10 @@ from omegaconf import OmegaConf
 
 from uavfuse.config import register_configs
 from uavfuse.data import AntiUAVDataset, write_attributes_sidecar
+from uavfuse.data.fingerprint import dataset_fingerprint
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.data.synth.writer import generate_dataset
-from uavfuse.errors import ConfigError
+from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.records.schema import read_records
 from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.inference import infer_stream
@@ -230,6 +232,42 @@ def test_key_changes_with_stage_settings(smoke):
     assert counter.starts == [0]  # only the evidential stage trains again
     assert out["gaussian"].key == smoke["streams"]["infrared"]["gaussian"].key
     assert out["evidential"].key != smoke["streams"]["infrared"]["evidential"].key
+
+
+def test_keys_survive_moved_data_and_a_moved_checkout(smoke, tmp_path, monkeypatch):
+    """A copy of the dataset elsewhere, read from another working directory, reuses every artifact."""
+    copy = tmp_path / "elsewhere" / "tiny"
+    shutil.copytree(smoke["cfg"].data.root, copy)
+    cfg = smoke["cfg"].copy()
+    cfg.data.root = str(copy)
+    monkeypatch.chdir(tmp_path)
+    counter = CountFits()
+    out = train_stream(cfg, "infrared", 0, smoke["store"], callbacks=[counter])
+    assert counter.starts == [] and {s: a.key for s, a in out.items()} == {
+        s: a.key for s, a in smoke["streams"]["infrared"].items()
+    }
+    assert dataset_fingerprint(copy) == dataset_fingerprint(smoke["cfg"].data.root)
+
+
+def _real_layout(root: Path, label: str = '{"exist": [1], "gt_rect": [[1, 2, 3, 4]]}') -> Path:
+    for modality in ("infrared", "visible"):
+        seq = root / "train" / "seq1"
+        seq.mkdir(parents=True, exist_ok=True)
+        (seq / f"{modality}.json").write_text(label)
+        (seq / f"{modality}.mp4").write_bytes(b"\0\0\0\x18ftypmp42" + bytes(100))
+    return root
+
+
+def test_a_real_dataset_is_fingerprinted_by_content_not_path(tmp_path):
+    a, b = _real_layout(tmp_path / "a"), _real_layout(tmp_path / "b")
+    assert dataset_fingerprint(a) == dataset_fingerprint(b) and dataset_fingerprint(a).startswith("files:")
+    other = _real_layout(tmp_path / "c", '{"exist": [0], "gt_rect": [[]]}')
+    assert dataset_fingerprint(other) != dataset_fingerprint(a)
+    video = _real_layout(tmp_path / "d")
+    (video / "train" / "seq1" / "visible.mp4").write_bytes(b"another video")
+    assert dataset_fingerprint(video) != dataset_fingerprint(a)
+    with pytest.raises(DatasetError, match="not found"):
+        dataset_fingerprint(tmp_path / "missing")
 
 
 def test_resume_after_kill_continues_global_step(smoke):

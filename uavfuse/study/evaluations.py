@@ -13,13 +13,12 @@ import itertools
 import logging
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.config import EvalConfig
-from uavfuse.data.synth.writer import MANIFEST as SYNTH_MANIFEST
+from uavfuse.data.fingerprint import dataset_fingerprint
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation import SPLITS, THETA_GRID, evaluate_method
 from uavfuse.evaluation.job import CALIBRATION_SPLIT, check_acc_variant, check_theta
@@ -125,7 +124,7 @@ def gate_encodings(ev: EvalConfig) -> list[str]:
 
 def dataset_kind(cfg: DictConfig) -> str:
     """``synthetic`` when the dataset root holds the synthetic generator's manifest, else ``real``."""
-    return "synthetic" if (Path(cfg.data.root).expanduser() / SYNTH_MANIFEST).is_file() else "real"
+    return "synthetic" if dataset_fingerprint(cfg.data.root).startswith("synth:") else "real"
 
 
 def run_evaluation(

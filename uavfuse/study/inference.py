@@ -8,9 +8,9 @@ records only train the gate, every ``data.frame_stride × train.gate.record_stri
 ``model.conf_thres``. The meta records the wall time of the whole split (``seconds``), which Table 7's
 FPS (val, test) reads.
 
-Artifact key: stage ``records``, config = dataset root, modality, input size, frame stride, split and
-confidence threshold; upstream = the weights artifact. The weights must come from a network with both
-heads (the evidential stage), since a record needs an opinion and a variance.
+Artifact key: stage ``records``, config = the dataset's content fingerprint, modality, input size, frame
+stride, split and confidence threshold; upstream = the weights artifact. The weights must come from a
+network with both heads (the evidential stage), since a record needs an opinion and a variance.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from typing import Any
 from omegaconf import DictConfig
 
 from uavfuse.data.dataset import AntiUAVDataset
+from uavfuse.data.fingerprint import dataset_fingerprint
 from uavfuse.data.stream import resolve_img_size
 from uavfuse.detector import resolve_device
 from uavfuse.errors import ConfigError
@@ -38,7 +39,7 @@ def records_config(settings: Settings, modality: str, split: str) -> dict[str, A
     """What a records artifact depends on besides its weights (the artifact key's config)."""
     data = settings.data
     return {
-        "root": str(Path(data.root).expanduser().resolve()),
+        "dataset": dataset_fingerprint(data.root),
         "modality": modality,
         "img_size": list(resolve_img_size(modality, data.img_size)),
         "frame_stride": data.frame_stride * (settings.train.gate.record_stride if split == "train" else 1),
@@ -68,7 +69,7 @@ def infer_stream(
 
     def build(workdir: Path) -> dict[str, Any]:
         started = time.perf_counter()
-        dataset = AntiUAVDataset(Path(config["root"]), split)
+        dataset = AntiUAVDataset(Path(settings.data.root).expanduser(), split)
         records = predict_split(
             load_stage_model(weights),
             dataset,

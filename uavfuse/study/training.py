@@ -46,6 +46,7 @@ from torch.utils.data import TensorDataset
 
 from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig
 from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
+from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
 from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import ENCODINGS, GateMLP
@@ -119,9 +120,12 @@ def stream_data(settings: Settings, modality: str, seed: int, batch_size: int) -
 
 
 def data_key(data: StreamDataConfig) -> dict[str, Any]:
-    """The data settings that enter an artifact key (root resolved; :data:`DATA_NOT_IN_KEY` dropped)."""
+    """The data settings that enter an artifact key: the dataset by its content fingerprint, never its
+    path (so a moved checkout or data mounted elsewhere keeps every key); :data:`DATA_NOT_IN_KEY`
+    dropped."""
     out = {k: v for k, v in dataclasses.asdict(data).items() if k not in DATA_NOT_IN_KEY}
-    out["root"] = str(Path(data.root).expanduser().resolve())
+    del out["root"]
+    out["dataset"] = dataset_fingerprint(data.root)
     return out
 
 
@@ -130,7 +134,7 @@ def model_key(model: ModelConfig) -> dict[str, Any]:
     out = dataclasses.asdict(model)
     del out["conf_thres"]
     if out["init_from"] is not None:
-        out["init_from"] = str(Path(out["init_from"]).expanduser().resolve())
+        out["init_from"] = file_digest(out["init_from"])
     return out
 
 
