@@ -18,6 +18,8 @@ model:
   anchors: default        # the tiny split has too few distinct box sizes for a 6-anchor k-means
 data:
   num_workers: 0
+trainer:
+  log_every_n_steps: 2    # the 8-step stages still log a training curve
 bench:
   batch_size: 2
   warmup: 1

@@ -82,6 +82,49 @@ def test_main_job_writes_every_table_and_figure(main_job, capsys):
     assert len(parents) == 1 and set(evals["tags.mlflow.parentRunId"]) == {parents["run_id"][0]}
 
 
+def all_runs(root, study="smoke"):
+    client = MlflowClient(f"sqlite:///{root}/mlflow.db")
+    experiment = client.get_experiment_by_name(study).experiment_id
+    return client, client.search_runs([experiment], max_results=1000)
+
+
+def test_the_mlflow_tree_a_researcher_browses(main_job):
+    client, found = all_runs(main_job)
+    by_kind = {}
+    for run in found:
+        by_kind.setdefault(run.data.tags.get("kind"), []).append(run)
+    assert set(by_kind) == {"study", "train", "eval", "bench"} and len(by_kind["study"]) == 1
+    parent = by_kind["study"][0].info.run_id
+    children = [r for r in found if r.info.run_id != parent]
+    assert {r.data.tags.get("mlflow.parentRunId") for r in children} == {parent}
+    train = by_kind["train"]
+    assert len(train) == 2 * 2 * 3 + 2  # seeds x modalities x stages, plus one gate per seed
+    for run in train:
+        assert {"stage", "seed", "git_sha", "artifact_key"} <= set(run.data.tags)
+        assert run.data.tags["stage"] == "gate" or run.data.tags["modality"] in ("infrared", "visible")
+    names = [r.info.run_name for r in by_kind["eval"]]
+    assert len(set(names)) == len(names) == 2 * 8
+    baseline = next(r for r in train if r.data.tags["stage"] == "baseline")
+    curve = client.get_metric_history(baseline.info.run_id, "train/loss")
+    assert len(curve) > 1 and min(m.timestamp for m in curve) > 1_700_000_000_000  # real ms, per step
+    run = client.get_run(by_kind["eval"][0].info.run_id)
+    assert min(m.timestamp for m in client.get_metric_history(run.info.run_id, "val/acc")) > 0
+    inputs = {d.dataset.name for d in run.inputs.dataset_inputs}
+    assert inputs == {f"records/{s}/{m}" for s in ("val", "test") for m in ("infrared", "visible")}
+    figures = {f.path for f in client.list_artifacts(run.info.run_id, "figures")}
+    # the tiny split rarely has two emitted present frames: then there is no sparsification curve to draw
+    assert "figures/reliability_val.png" in figures
+    assert figures <= {"figures/reliability_val.png", "figures/sparsification_test.png"}
+
+
+def test_a_rerun_with_nothing_to_do_adds_no_run_and_changes_no_artifact(main_job):
+    before, (_, runs_before) = artifact_dirs(main_job), all_runs(main_job)
+    uavfuse("run", "experiment=smoke")
+    _, runs_after = all_runs(main_job)
+    assert artifact_dirs(main_job) == before
+    assert sorted(r.info.run_id for r in runs_after) == sorted(r.info.run_id for r in runs_before)
+
+
 def test_rerunning_the_main_job_trains_and_counts_nothing_twice(main_job):
     before = artifact_dirs(main_job)
     uavfuse("run", "experiment=smoke", "bench.enabled=false")

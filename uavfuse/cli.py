@@ -143,7 +143,8 @@ def bench(cfg: DictConfig) -> None:
     """``uavfuse bench``: the efficiency run alone."""
     from uavfuse.study import driver
 
-    print(driver.bench_only(cfg).table.to_string())
+    result = driver.bench_only(cfg)
+    print("an identical bench run exists: nothing timed" if result is None else result.table.to_string())
 
 
 def main() -> None:

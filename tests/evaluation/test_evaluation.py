@@ -95,6 +95,8 @@ def test_evaluation_run_is_logged_and_identity_found(splits, tmp_path):
     assert run.info.run_name == "eval-abf-s0-lam1.0-vacuous-theta-auto"
     files = {f.path for f in MlflowClient(uri).list_artifacts(run_id, "curves")}
     assert "curves/sparsification_test.csv" in files
+    figures = {f.path for f in MlflowClient(uri).list_artifacts(run_id, "figures")}
+    assert "figures/reliability_val.png" in figures
     stamped = int(run.data.tags["requested_at"])
     mark_requested(uri, run_id)
     assert int(MlflowClient(uri).get_run(run_id).data.tags["requested_at"]) >= stamped

@@ -16,6 +16,7 @@ report is replaced only once the new one is complete), then logged with ``log_ar
 
 from __future__ import annotations
 
+import functools
 import shutil
 import tempfile
 import uuid
@@ -110,7 +111,7 @@ _FIGURES = (
         "curves/reliability_val.csv",
         ("bin_lo", "bin_hi", "confidence", "accuracy", "count"),
         None,
-        fig.reliability_figure,
+        functools.partial(fig.reliability_figure, split="val"),
     ),
     _FigureSpec(
         "sigma2_by_outcome_val",

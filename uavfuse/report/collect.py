@@ -1,8 +1,9 @@
 """Read one study's runs from MLflow into tidy pandas frames (schema: the package docstring).
 
-One ``mlflow.search_runs`` call over the experiment returns every run; artifacts are downloaded one
-CSV at a time (``mlflow.artifacts.download_artifacts`` on the run's artifact URI, no run look-up), only
-for the files a table or figure needs.
+One ``MlflowClient`` does everything, with no global tracking state and no environment variables: its
+paged ``search_runs`` returns every run of the experiment; artifact CSVs are read straight from disk
+when the artifact store is a local folder (the default) and downloaded through the client otherwise,
+only for the files a table or figure needs.
 
 Conventions fixed here:
 
@@ -21,19 +22,18 @@ Conventions fixed here:
 from __future__ import annotations
 
 import os
-import posixpath
 import tempfile
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import urlparse
+from urllib.request import url2pathname
 
-import mlflow
 import numpy as np
 import pandas as pd
-from mlflow.artifacts import download_artifacts
 from mlflow.exceptions import MlflowException
+from mlflow.tracking import MlflowClient
 
 from uavfuse.errors import ConfigError, DatasetError
 
@@ -45,6 +45,7 @@ DEFAULT_LAMBDA = 1.0
 DEFAULT_ENCODING = "vacuous"
 DEFAULT_THETA = "auto"
 _DOWNLOAD_WORKERS = 8
+_PAGE = 1000
 
 
 def canonical(key: str, value) -> str | int:
@@ -91,21 +92,27 @@ class StudyRuns:
     parent_run_id: str | None
 
 
-@contextmanager
-def _tracking(uri: str) -> Iterator[None]:
-    """Point the fluent MLflow API at ``uri`` (and silence its download bars), restoring both after."""
-    previous = mlflow.get_tracking_uri() if mlflow.is_tracking_uri_set() else None
-    bar = os.environ.get("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR")
-    os.environ["MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR"] = "false"
-    mlflow.set_tracking_uri(uri)
-    try:
-        yield
-    finally:
-        mlflow.set_tracking_uri(previous)
-        if bar is None:
-            os.environ.pop("MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR", None)
-        else:
-            os.environ["MLFLOW_ENABLE_ARTIFACTS_PROGRESS_BAR"] = bar
+def _search_runs(client: MlflowClient, experiment_id: str) -> pd.DataFrame:
+    """Every run of the experiment, one row each: run_id, status, start_time (UTC), artifact_uri and
+    ``tags.*``, ``params.*``, ``metrics.*`` columns (latest metric values), paged through the client."""
+    rows, token = [], None
+    while True:
+        page = client.search_runs([experiment_id], max_results=_PAGE, page_token=token)
+        for run in page:
+            row = {
+                "run_id": run.info.run_id,
+                "status": run.info.status,
+                "start_time": pd.Timestamp(run.info.start_time, unit="ms", tz="UTC"),
+                "artifact_uri": run.info.artifact_uri,
+            }
+            row.update({f"tags.{k}": v for k, v in run.data.tags.items()})
+            row.update({f"params.{k}": v for k, v in run.data.params.items()})
+            row.update({f"metrics.{k}": v for k, v in run.data.metrics.items()})
+            rows.append(row)
+        token = page.token
+        if not token:
+            break
+    return pd.DataFrame(rows)
 
 
 def _check_store(tracking_uri: str, experiment: str) -> None:
@@ -254,11 +261,11 @@ def collect_runs(tracking_uri: str, experiment: str) -> StudyRuns:
     """All runs of ``experiment`` at ``tracking_uri`` (module conventions). A missing store or
     experiment raises ConfigError naming both."""
     _check_store(tracking_uri, experiment)
-    with _tracking(tracking_uri):
-        found = mlflow.MlflowClient(tracking_uri).get_experiment_by_name(experiment)
-        if found is None or found.lifecycle_stage != "active":
-            raise ConfigError(f"experiment {experiment!r} not found in MLflow tracking URI {tracking_uri}")
-        runs = mlflow.search_runs(experiment_ids=[found.experiment_id])
+    client = MlflowClient(tracking_uri)
+    found = client.get_experiment_by_name(experiment)
+    if found is None or found.lifecycle_stage != "active":
+        raise ConfigError(f"experiment {experiment!r} not found in MLflow tracking URI {tracking_uri}")
+    runs = _search_runs(client, found.experiment_id)
     if runs.empty:
         runs = pd.DataFrame(columns=["run_id", "status", "start_time", "artifact_uri"])
     kind = _tag(runs, "kind")
@@ -377,12 +384,16 @@ def fetch_csvs(
     keyed by run_id. Runs that lack the file are left out; a file that does not parse or lacks a
     ``required`` column raises DatasetError naming the run and the artifact."""
 
+    client = MlflowClient(study.tracking_uri)
+
     def one(run_id: str, root: str, dst: str) -> tuple[str, pd.DataFrame | None]:
-        try:
-            local = download_artifacts(
-                artifact_uri=posixpath.join(root, path), dst_path=dst, tracking_uri=study.tracking_uri
-            )
-        except (MlflowException, OSError):
+        local = _local_artifact(root, path)
+        if local is None:
+            try:
+                local = client.download_artifacts(run_id, path, dst)
+            except (MlflowException, OSError):
+                return run_id, None
+        elif not Path(local).is_file():
             return run_id, None
         try:
             frame = pd.read_csv(local, index_col=index_col)
@@ -395,13 +406,25 @@ def fetch_csvs(
 
     if runs.empty:
         return {}
-    with tempfile.TemporaryDirectory(prefix="uavfuse-report-") as tmp, _tracking(study.tracking_uri):
+    with tempfile.TemporaryDirectory(prefix="uavfuse-report-") as tmp:
         jobs = [
             (r, u, os.path.join(tmp, r)) for r, u in zip(runs["run_id"], runs["artifact_uri"], strict=True)
         ]
+        for _, _, dst in jobs:
+            os.makedirs(dst, exist_ok=True)
         with ThreadPoolExecutor(max_workers=min(_DOWNLOAD_WORKERS, len(jobs))) as pool:
             results = list(pool.map(lambda job: one(*job), jobs))
     return {run_id: frame for run_id, frame in results if frame is not None}
+
+
+def _local_artifact(artifact_uri: str, path: str) -> str | None:
+    """The file behind ``<artifact_uri>/<path>`` when the artifact store is a local folder, else None."""
+    parsed = urlparse(artifact_uri)
+    if parsed.scheme == "file":
+        return os.path.join(url2pathname(parsed.path), path)
+    if parsed.scheme == "" and artifact_uri:
+        return os.path.join(artifact_uri, path)
+    return None
 
 
 def stack_csvs(frames: Mapping[str, pd.DataFrame], runs: pd.DataFrame) -> pd.DataFrame:

@@ -15,6 +15,8 @@ train the (seed, modality) streams side by side, the CPU's cores split between t
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,15 +24,25 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from uavfuse.bench import BenchResult, run_bench
+from uavfuse.bench import BenchResult, device_name, run_bench
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.synth import generate_dataset
+from uavfuse.detector import resolve_device
 from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evidential import ENCODINGS
 from uavfuse.report import ReportResult, build_report
 from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.evaluations import eval_config, eval_jobs, gate_encodings, run_evaluation
-from uavfuse.study.mlflow_runs import Tracking, end_run, log_bench, open_tracking
+from uavfuse.study.mlflow_runs import (
+    Tracking,
+    end_run,
+    finished_run,
+    log_bench,
+    mark_requested,
+    nested_training,
+    open_tracking,
+    run_identity,
+)
 from uavfuse.study.streams import SeedArtifacts, build_streams, paired_splits, stream_cfg, train_seed
 from uavfuse.study.training import load_gate, load_stage_model, train_stream
 
@@ -74,6 +86,7 @@ def run_study(cfg: DictConfig, store: ArtifactStore, tracking: Tracking) -> Trac
     of ``tracking``'s parent run."""
     ev = eval_config(cfg)
     jobs = eval_jobs(cfg.seeds, ev)
+    cfg = nested_training(cfg, tracking)
     build_streams(cfg, store)
     for seed in cfg.seeds:
         seed_artifacts = train_seed(cfg, int(seed), store, gate_encodings=gate_encodings(ev))
@@ -98,15 +111,28 @@ def build_study_report(cfg: DictConfig, expected: list[dict[str, object]] | None
     )
 
 
-def bench_study(cfg: DictConfig, tracking: Tracking) -> BenchResult:
-    """Time every method end to end with the first seed's trained streams; logs a ``kind=bench`` run."""
+def bench_study(cfg: DictConfig, tracking: Tracking) -> BenchResult | None:
+    """Time every method end to end with the first seed's trained streams; logs a ``kind=bench`` run.
+    A bench of the same networks, settings and device that already has a FINISHED run is not run
+    again (returns None): a rerun with nothing to do adds no run."""
     store = ArtifactStore(cfg.paths.artifacts)
     seed = int(cfg.seeds[0])
-    models = {
-        m: load_stage_model(train_stream(stream_cfg(cfg, m), m, seed, store)["evidential"])
-        for m in cfg.modalities
-    }
+    cfg = nested_training(cfg, tracking)
+    weights = {m: train_stream(stream_cfg(cfg, m), m, seed, store)["evidential"] for m in cfg.modalities}
     gate = train_seed(cfg, seed, store, gate_encodings=["vacuous"]).gate("vacuous")
+    settings = {
+        "bench": OmegaConf.to_container(cfg.bench, resolve=True),
+        "methods": list(eval_config(cfg).methods),
+        "img_size": OmegaConf.to_container(cfg.img_size, resolve=True),
+        "device": device_name(resolve_device(cfg.trainer.accelerator)),
+    }
+    inputs = {**{m: a.key for m, a in weights.items()}, "gate": gate.key}
+    identity = run_identity(tracking.experiment, seed, settings, inputs, "bench")
+    existing = finished_run(tracking.uri, tracking.experiment_id, identity)
+    if existing:
+        mark_requested(tracking.uri, existing)
+        return None
+    models = {m: load_stage_model(a) for m, a in weights.items()}
     result = run_bench(
         models,
         cfg.data.root,
@@ -119,60 +145,72 @@ def bench_study(cfg: DictConfig, tracking: Tracking) -> BenchResult:
         methods=eval_config(cfg).methods,
         gate=load_gate(gate),
     )
-    log_bench(result, tracking.uri, tracking.experiment_id, tracking.parent_run_id, {"seed": seed})
+    tags = {"seed": seed, "identity": identity}
+    log_bench(result, tracking.uri, tracking.experiment_id, tracking.parent_run_id, tags)
     return result
 
 
-def main_job(cfg: DictConfig) -> tuple[BenchResult | None, ReportResult | None]:
-    """The main job (``uavfuse run`` / ``make run``): the study, then the bench and the report as
-    configured. Under ``-m`` one sweep job: no bench, no report (the sweep's callback reports once)."""
-    phase = check_phase(cfg)
-    store = ArtifactStore(cfg.paths.artifacts, read_only=phase == "eval")
+@contextlib.contextmanager
+def study_tracking(cfg: DictConfig) -> Iterator[Tracking]:
+    """The study's MLflow tracking for one command: under ``-m`` the sweep's parent run (created by its
+    callback before any job); otherwise the study's parent run, RUNNING while the command works and
+    FINISHED (FAILED on an error) after."""
     if in_multirun():
         parent = parent_run_file().read_text().strip()
-        run_study(cfg, store, replace(open_tracking(cfg, parent=False), parent_run_id=parent))
-        return None, None
-    ensure_dataset(cfg)
+        yield replace(open_tracking(cfg, parent=False), parent_run_id=parent)
+        return
     tracking = open_tracking(cfg)
     try:
-        run_study(cfg, store, tracking)
+        yield tracking
     except BaseException:
         end_run(tracking.uri, tracking.parent_run_id, failed=True)
         raise
     end_run(tracking.uri, tracking.parent_run_id)
-    bench = bench_study(cfg, tracking) if cfg.bench.enabled else None
+
+
+def main_job(cfg: DictConfig) -> tuple[BenchResult | None, ReportResult | None]:
+    """The main job (``uavfuse run`` / ``make run``): the study, then the bench and the report as
+    configured (``bench`` is None when an identical bench run exists). Under ``-m`` one sweep job: no
+    bench, no report (the sweep's callback reports once)."""
+    phase = check_phase(cfg)
+    store = ArtifactStore(cfg.paths.artifacts, read_only=phase == "eval")
+    if not in_multirun():
+        ensure_dataset(cfg)
+    with study_tracking(cfg) as tracking:
+        run_study(cfg, store, tracking)
+        if in_multirun():
+            return None, None
+        bench = bench_study(cfg, tracking) if cfg.bench.enabled else None
     return bench, build_study_report(cfg) if cfg.report.enabled else None
 
 
 def train_all(cfg: DictConfig) -> dict[int, SeedArtifacts]:
     """Train (or reuse) both streams' stages and a gate per encoding for every seed; no evaluation."""
-    ensure_dataset(cfg)
+    if not in_multirun():
+        ensure_dataset(cfg)
     store = ArtifactStore(cfg.paths.artifacts)
-    open_tracking(cfg, parent=False)
-    build_streams(cfg, store)
-    return {int(seed): train_seed(cfg, int(seed), store, gate_encodings=ENCODINGS) for seed in cfg.seeds}
+    with study_tracking(cfg) as tracking:
+        cfg = nested_training(cfg, tracking)
+        build_streams(cfg, store)
+        return {int(s): train_seed(cfg, int(s), store, gate_encodings=ENCODINGS) for s in cfg.seeds}
 
 
 def infer_all(cfg: DictConfig) -> dict[int, SeedArtifacts]:
     """Per-frame records of both streams on train/val/test for every seed (trains what is missing)."""
     ensure_dataset(cfg)
     store = ArtifactStore(cfg.paths.artifacts)
-    open_tracking(cfg, parent=False)
-    build_streams(cfg, store)
-    return {int(seed): train_seed(cfg, int(seed), store) for seed in cfg.seeds}
+    with study_tracking(cfg) as tracking:
+        cfg = nested_training(cfg, tracking)
+        build_streams(cfg, store)
+        return {int(seed): train_seed(cfg, int(seed), store) for seed in cfg.seeds}
 
 
-def bench_only(cfg: DictConfig) -> BenchResult:
-    """``uavfuse bench``: the efficiency run alone (trains what is missing) under a parent run."""
+def bench_only(cfg: DictConfig) -> BenchResult | None:
+    """``uavfuse bench``: the efficiency run alone (trains what is missing) under the study's parent run;
+    None when an identical bench run exists."""
     ensure_dataset(cfg)
-    tracking = open_tracking(cfg)
-    failed = True
-    try:
-        result = bench_study(cfg, tracking)
-        failed = False
-    finally:
-        end_run(tracking.uri, tracking.parent_run_id, failed=failed)
-    return result
+    with study_tracking(cfg) as tracking:
+        return bench_study(cfg, tracking)
 
 
 def rebuild_report(cfg: DictConfig) -> ReportResult:

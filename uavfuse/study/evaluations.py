@@ -173,4 +173,5 @@ def run_evaluation(
         tags=tags,
         params=params,
         parent_run_id=tracking.parent_run_id,
+        records={f"{s}/{m}": a for s in SPLITS for m, a in seed_artifacts.records[s].items()},
     )

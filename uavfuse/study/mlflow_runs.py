@@ -27,13 +27,15 @@ from pathlib import Path
 from typing import Any
 
 import mlflow
-from mlflow.entities import Metric, Param, RunStatus
+from mlflow.entities import Dataset, DatasetInput, InputTag, Metric, Param, RunStatus
 from mlflow.tracking import MlflowClient
-from mlflow.utils.mlflow_tags import MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
+from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT, MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
 from omegaconf import DictConfig
 
 from uavfuse.bench import BenchResult
 from uavfuse.evaluation import Evaluation
+from uavfuse.report import figures as report_figures
+from uavfuse.study.artifacts import Artifact
 
 REQUESTED_AT = "requested_at"
 _BATCH = 100
@@ -142,15 +144,59 @@ def log_metrics(tracking_uri: str, run_id: str, metrics: Mapping[str, float], st
         client.log_batch(run_id, metrics=entries[i : i + 1000])
 
 
-def log_tables(tracking_uri: str, run_id: str, tables: Mapping[str, Any]) -> None:
-    """Write each DataFrame as ``<name>.csv`` (names may contain folders) and upload them as artifacts."""
+# Per-run figures: name → (the table it draws, the figure function, its split).
+RUN_FIGURES = {
+    "figures/reliability_val": ("curves/reliability_val", "reliability", "val"),
+    "figures/sparsification_test": ("curves/sparsification_test", "sparsification", "test"),
+}
+
+
+def log_tables(
+    tracking_uri: str,
+    run_id: str,
+    tables: Mapping[str, Any],
+    figures: Mapping[str, tuple[str, str, str]] | None = None,
+    label: str = "",
+) -> None:
+    """Write each DataFrame as ``<name>.csv`` (names may contain folders) and, for ``figures``, a PNG of
+    the named table drawn by ``uavfuse.report.figures`` under ``label`` (skipped when the table has
+    nothing to draw); upload them as artifacts."""
+    draw = {
+        "reliability": report_figures.reliability_figure,
+        "sparsification": report_figures.sparsification_figure,
+    }
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         for name, table in tables.items():
             path = root / f"{name}.csv"
             path.parent.mkdir(parents=True, exist_ok=True)
             table.to_csv(path)
+        for name, (table_name, kind, split) in (figures or {}).items():
+            if table_name not in tables:
+                continue
+            (root / name).parent.mkdir(parents=True, exist_ok=True)
+            try:
+                draw[kind]({label: [tables[table_name]]}, root / f"{name}.png", split=split)
+            except report_figures.NoData:
+                continue
         MlflowClient(tracking_uri).log_artifacts(run_id, tmp)
+
+
+def log_records_inputs(tracking_uri: str, run_id: str, records: Mapping[str, Artifact]) -> None:
+    """The records artifacts an evaluation read, as MLflow dataset inputs (name ``records/<split>/
+    <modality>``, digest = the artifact key, source = its folder, context = the split)."""
+    inputs = []
+    for name, artifact in records.items():
+        split = name.split("/", 1)[0]
+        dataset = Dataset(
+            name=f"records/{name}",
+            digest=artifact.key,
+            source_type="local",
+            source=json.dumps({"uri": artifact.path.resolve().as_uri()}),
+            profile=json.dumps({"num_rows": artifact.meta["result"].get("frames")}),
+        )
+        inputs.append(DatasetInput(dataset, tags=[InputTag(MLFLOW_DATASET_CONTEXT, split)]))
+    MlflowClient(tracking_uri).log_inputs(run_id, datasets=inputs)
 
 
 def end_run(tracking_uri: str, run_id: str, failed: bool = False) -> None:
@@ -166,8 +212,11 @@ def log_evaluation(
     tags: Mapping[str, Any],
     params: Mapping[str, Any],
     parent_run_id: str | None = None,
+    records: Mapping[str, Artifact] | None = None,
 ) -> str:
-    """One FINISHED evaluation child run holding the evaluation's metrics, params and tables."""
+    """One FINISHED evaluation child run holding the evaluation's metrics, params, tables, its figures
+    (:data:`RUN_FIGURES`) and, when given, the records it read (``{"<split>/<modality>": artifact}``)
+    as MLflow dataset inputs."""
     name = "-".join(
         [
             f"eval-{tags.get('fusion')}",
@@ -184,7 +233,9 @@ def log_evaluation(
     try:
         log_params(tracking_uri, run_id, params)
         log_metrics(tracking_uri, run_id, evaluation.metrics)
-        log_tables(tracking_uri, run_id, evaluation.tables)
+        log_tables(tracking_uri, run_id, evaluation.tables, RUN_FIGURES, str(tags.get("fusion", "")))
+        if records:
+            log_records_inputs(tracking_uri, run_id, records)
     except BaseException:
         end_run(tracking_uri, run_id, failed=True)
         raise
@@ -202,16 +253,39 @@ class Tracking:
     parent_run_id: str | None
 
 
+def study_run(tracking_uri: str, experiment_id: str, study: str) -> str:
+    """The study's one parent run (tag ``kind=study``), RUNNING again: the oldest one, or a new one."""
+    client = MlflowClient(tracking_uri)
+    found = client.search_runs(
+        [experiment_id],
+        filter_string="tags.kind = 'study'",
+        order_by=["attributes.start_time ASC"],
+        max_results=1,
+    )
+    if found:
+        client.update_run(found[0].info.run_id, status=RunStatus.to_string(RunStatus.RUNNING))
+        return found[0].info.run_id
+    tags = {"kind": "study", "experiment": study, "git_sha": git_sha()}
+    return start_run(tracking_uri, experiment_id, f"study-{study}", tags)
+
+
 def open_tracking(cfg: DictConfig, *, parent: bool = True) -> Tracking:
-    """Create the database and experiment (once, before any job) and, if asked, the study's parent run."""
+    """Create the database and experiment (once, before any job) and, if asked, open the study's parent
+    run (:func:`study_run`: every invocation of one study nests its runs under the same parent)."""
     uri = cfg.logger.tracking_uri or default_tracking_uri()
     artifacts = Path(cfg.paths.mlflow_artifacts).resolve() if cfg.paths.get("mlflow_artifacts") else None
     experiment_id = ensure_experiment(uri, cfg.study, artifacts)
-    parent_id = None
-    if parent:
-        tags = {"kind": "study", "experiment": cfg.study, "git_sha": git_sha()}
-        parent_id = start_run(uri, experiment_id, f"study-{cfg.study}", tags)
+    parent_id = study_run(uri, experiment_id, cfg.study) if parent else None
     return Tracking(uri, cfg.study, experiment_id, parent_id)
+
+
+def nested_training(cfg: DictConfig, tracking: Tracking) -> DictConfig:
+    """``cfg`` whose training runs (Lightning's MLflow logger) are children of the study's parent run."""
+    if tracking.parent_run_id is None:
+        return cfg
+    nested = cfg.copy()
+    nested.logger.tags = {**nested.logger.tags, MLFLOW_PARENT_RUN_ID: tracking.parent_run_id}
+    return nested
 
 
 def log_bench(

@@ -80,17 +80,13 @@ class StudySweepCallback(Callback):
         phase = check_phase(config)
         if phase != "eval":
             ensure_dataset(config)  # generated once here, never by racing jobs
-        tracking = open_tracking(config, parent=phase != "train")
-        if tracking.parent_run_id is None:
-            return
+        tracking = open_tracking(config)  # the study's one parent run, for every phase's jobs
         path = parent_run_file(config)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(tracking.parent_run_id)
         log.info("study %s: parent run %s (%s)", config.study, tracking.parent_run_id, tracking.uri)
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
-        if check_phase(config) == "train":
-            return
         end_run(config.logger.tracking_uri, parent_run_file(config).read_text().strip())
-        if config.report.enabled:
+        if check_phase(config) != "train" and config.report.enabled:
             print(build_study_report(config, expected_runs(config)).summary())

@@ -64,7 +64,7 @@ from uavfuse.stages.gate import (
 )
 from uavfuse.stages.gaussian import GaussianStage
 from uavfuse.study.artifacts import Artifact, ArtifactStore, artifact_key
-from uavfuse.study.mlflow_runs import default_tracking_uri, log_params
+from uavfuse.study.mlflow_runs import default_tracking_uri, git_sha, log_params
 
 WEIGHTS_FILE = "weights.pt"
 LAST_CKPT = "last.ckpt"
@@ -228,7 +228,12 @@ def _logger(
         experiment_name=settings.logger.experiment_name,
         tracking_uri=tracking_uri,
         run_name=run_name,
-        tags={**settings.logger.tags, **{k: str(v) for k, v in tags.items()}},
+        tags={
+            **settings.logger.tags,
+            "kind": "train",
+            "git_sha": git_sha(),
+            **{k: str(v) for k, v in tags.items()},
+        },
         run_id=run_id,
     )
     if run_id is None:
