@@ -110,6 +110,7 @@ class _Probe(L.LightningModule):
         return torch.optim.SGD(self.parameters(), lr=0.1)
 
 
+@pytest.mark.slow
 def test_lightning_fit_consumes_the_loaders(synth_root, tmp_path):
     dm = StreamDataModule(
         dict(root=str(synth_root), img_size=[64, 96], batch_size=6, num_workers=0, cache_dir=str(tmp_path))

@@ -15,6 +15,8 @@ from uavfuse.stages.common import OptimConfig, StepSchedule
 from uavfuse.stages.evidential import EvidentialConfig, EvidentialStage
 from uavfuse.stages.gaussian import GaussianConfig, GaussianStage
 
+pytestmark = pytest.mark.slow  # trains detector stages
+
 ANCHORS = [[[6, 6], [8, 8], [10, 10]], [[12, 12], [16, 16], [20, 20]]]
 TARGETS = torch.tensor(
     [[0, 0, 32, 32, 8, 8], [1, 0, 20, 40, 10, 6], [3, 0, 50, 12, 6, 6]], dtype=torch.float32

@@ -55,6 +55,7 @@ def test_fused_probability_matches_hand_computation():
     assert fused_uav_probability(gate, b_rgb, b_ir)[1].item() == pytest.approx(0.5)  # both vacuous
 
 
+@pytest.mark.slow
 def test_gate_training_reduces_bce_on_separable_records():
     L.seed_everything(0)
     rgb, ir = _separable()

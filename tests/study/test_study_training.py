@@ -34,6 +34,8 @@ from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.inference import infer_stream
 from uavfuse.study.training import WEIGHTS_FILE, load_gate, load_stage_model, train_gate, train_stream
 
+pytestmark = pytest.mark.slow  # trains detector stages
+
 CONF = Path(__file__).resolve().parents[2] / "conf"
 SIZES = {"infrared": (64, 48), "visible": (80, 60)}  # (W, H)
 SPLITS = {"train": {"seq_a": 16, "seq_b": 16}, "val": {"seq_c": 8}, "test": {"seq_d": 8}}
@@ -290,6 +292,29 @@ def test_resume_after_kill_continues_global_step(smoke):
     per_epoch = out["evidential"].meta["result"]["steps_per_epoch"]  # 24 train frames / batch 8 = 3
     assert per_epoch == 3
     assert kl == pytest.approx({step: min(1.0, step / per_epoch) for step in range(4)})
+
+
+def test_a_stage_killed_mid_epoch_resumes_to_the_uninterrupted_weights(smoke, tmp_path):
+    """Baseline killed at step 5 and resumed from its step-4 checkpoint (mid-epoch: 3 batches per epoch;
+    Lightning runs checkpointing after the other callbacks) ends with exactly the weights of an
+    uninterrupted run, and so does every later stage."""
+    cfg = smoke["cfg"].copy()
+    cfg.trainer.checkpoint_every_n_steps = 1
+    cfg.train.baseline.optim.lr0 = 9e-3  # a key of its own: trained here from scratch, twice
+    reference = train_stream(cfg, "visible", 0, ArtifactStore(tmp_path / "reference"))
+    store = ArtifactStore(tmp_path / "killed")
+    with pytest.raises(SimulatedKill):
+        train_stream(cfg, "visible", 0, store, callbacks=[KillAt("baseline", 5)])
+    partial = next((store.root / "baseline").glob("*.partial"))
+    assert torch.load(partial / "last.ckpt", weights_only=True)["global_step"] == 4
+    counter = CountFits()
+    resumed = train_stream(cfg, "visible", 0, store, callbacks=[counter])
+    assert counter.starts[0] == 4
+    for stage in ("baseline", "gaussian", "evidential"):
+        want = torch.load(reference[stage].path / WEIGHTS_FILE, weights_only=True)
+        got = torch.load(resumed[stage].path / WEIGHTS_FILE, weights_only=True)
+        assert want.keys() == got.keys()
+        assert all(torch.equal(want[k], got[k]) for k in want), stage
 
 
 def test_config_errors(smoke, tmp_path):

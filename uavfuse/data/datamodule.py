@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -345,10 +345,14 @@ class SeededSampler(Sampler):
     """
 
     def __init__(self, n: int, seed: int):
-        self.n, self.seed, self.epoch = n, seed, 0
+        self.n, self.seed, self.epoch, self.start = n, seed, 0, 0
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
+
+    def skip_next(self, samples: int) -> None:
+        """The next pass starts at position ``samples`` of its permutation (resuming a killed epoch)."""
+        self.start = int(samples)
 
     def __len__(self) -> int:
         return self.n
@@ -357,8 +361,28 @@ class SeededSampler(Sampler):
         rng = np.random.default_rng([self.seed, self.epoch])
         order = rng.permutation(self.n)
         draws = rng.integers(0, 2**63 - 1, size=self.n, dtype=np.int64)
+        start, self.start = self.start, 0
         self.epoch += 1
-        return iter(zip(order.tolist(), draws.tolist(), strict=True))
+        return iter(zip(order[start:].tolist(), draws[start:].tolist(), strict=True))
+
+
+class ResumableLoader(DataLoader):
+    """The training DataLoader, resumable mid-epoch (Lightning's ``state_dict`` / ``load_state_dict``
+    protocol): the state is the number of the epoch's batches the trainer has consumed (``consumed()``,
+    read from its progress when a checkpoint is written, so batches a fetcher prefetched do not count);
+    after ``load_state_dict`` the next pass of the :class:`SeededSampler` starts after them, without
+    loading a skipped frame. Since every sample's augmentation is seeded by its position, a stage killed
+    at any step and resumed sees exactly the batches an uninterrupted run sees."""
+
+    def __init__(self, *args: Any, consumed: Callable[[], int], **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._consumed = consumed
+
+    def state_dict(self) -> dict[str, int]:
+        return {"batches": int(self._consumed())}
+
+    def load_state_dict(self, state: Mapping[str, int]) -> None:
+        self.sampler.skip_next(int(state["batches"]) * int(self.batch_size))
 
 
 def seed_worker(worker_id: int) -> None:
@@ -446,9 +470,11 @@ class StreamDataModule(L.LightningDataModule):
         )
         return np.clip(visible_wh, 0, None) * ratios[index.seq[present]]
 
-    def _loader(self, dataset: Dataset, sampler: Sampler | None) -> DataLoader:
+    def _loader(
+        self, dataset: Dataset, sampler: Sampler | None, loader: type = DataLoader, **extra
+    ) -> DataLoader:
         cfg = self.config
-        return DataLoader(
+        return loader(
             dataset,
             batch_size=cfg.batch_size,
             sampler=sampler,
@@ -459,6 +485,7 @@ class StreamDataModule(L.LightningDataModule):
             persistent_workers=cfg.persistent_workers and cfg.num_workers > 0,
             worker_init_fn=seed_worker,
             generator=torch.Generator().manual_seed(cfg.seed),
+            **extra,
         )
 
     def _require(self, dataset: Dataset | None, stage: str) -> Dataset:
@@ -468,7 +495,13 @@ class StreamDataModule(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         dataset = self._require(self.train_set, "fit")
-        return self._loader(dataset, SeededSampler(len(dataset), self.config.seed))
+        sampler = SeededSampler(len(dataset), self.config.seed)
+        return self._loader(dataset, sampler, ResumableLoader, consumed=self._consumed_batches)
+
+    def _consumed_batches(self) -> int:
+        """Batches of the current epoch the trainer has processed (0 without a trainer)."""
+        trainer = self.trainer
+        return 0 if trainer is None else int(trainer.fit_loop.epoch_loop.batch_progress.current.processed)
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self._require(self.val_set, "validate"), None)

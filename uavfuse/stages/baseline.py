@@ -94,11 +94,18 @@ class BaselineStage(L.LightningModule):
     stage: ClassVar[str] = "baseline"
 
     def __init__(
-        self, model: YOLOv5, cfg: DetectorStageConfig, *, steps_per_epoch: int, conf_thres: float = 0.25
+        self,
+        model: YOLOv5,
+        cfg: DetectorStageConfig,
+        *,
+        steps_per_epoch: int,
+        conf_thres: float = 0.25,
+        seed: int = 0,
     ) -> None:
         super().__init__()
         self.model = model
         self.cfg = cfg
+        self.seed = int(seed)
         self.steps_per_epoch = int(steps_per_epoch)
         self.conf_thres = float(conf_thres)
         self.total_steps = self._budget()
@@ -162,12 +169,16 @@ class BaselineStage(L.LightningModule):
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         out = self.model(batch["images"].contiguous(memory_format=torch.channels_last))
+        # the loss's random background anchors are drawn from (seed, step), not from the global RNG,
+        # so a stage resumed from a checkpoint draws what an uninterrupted one draws
+        self.loss_fn.generator = torch.Generator(batch["images"].device).manual_seed(
+            self.seed * 1_000_003 + self.global_step * 7919 + batch_idx
+        )
         total, parts = self.loss_fn(out, batch["targets"], kl_weight=self.kl_weight(self.global_step))
         size = batch["images"].shape[0]
         self.log("train/loss", total.detach(), prog_bar=True, batch_size=size)
         for name in self.loss_fn.components:
             self.log(f"train/{name}", parts[name], batch_size=size)
-        self.log("train/lr", max(g["lr"] for g in self.trainer.optimizers[0].param_groups), batch_size=size)
         return total
 
     def optimizer_step(self, *args: Any, **kwargs: Any) -> None:

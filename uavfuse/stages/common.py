@@ -206,7 +206,12 @@ def build_optimizer(groups: list[dict[str, Any]], cfg: OptimConfig) -> torch.opt
 
 class ModelEMA:
     """Exponential moving average of a model's state (see module docs); ``module`` is the averaged copy,
-    kept in eval mode with gradients off. ``updates`` counts :meth:`update` calls."""
+    kept in eval mode with gradients off. ``updates`` counts :meth:`update` calls.
+
+    Hand-written rather than Lightning's ``EMAWeightAveraging``: YOLOv5's EMA ramps its decay with the
+    update count (d_t above) and averages the batch-norm buffers too, and the stages validate and save
+    the averaged copy while the trained weights stay in place; Lightning's callback applies one
+    constant decay and swaps the averaged weights into the module."""
 
     def __init__(self, model: nn.Module, decay: float = 0.9999, tau: float = 2000.0, updates: int = 0):
         if not (0.0 <= decay < 1.0) or tau <= 0:

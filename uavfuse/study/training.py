@@ -38,7 +38,7 @@ from typing import Any
 
 import lightning as L
 import torch
-from lightning.pytorch.callbacks import Callback, ModelCheckpoint
+from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
@@ -192,7 +192,9 @@ def load_stage_model(artifact: Artifact, **overrides: Any) -> YOLOv5:
 
 # --- Lightning plumbing --------------------------------------------------------------------------------
 class _Throughput(Callback):
-    """Training images per second over the training batches (validation excluded)."""
+    """Training images per second over the training batches (validation excluded), for the stage
+    artifact's meta (``train_images_per_s``). Hand-written because Lightning's ``ThroughputMonitor``
+    only logs its numbers to the logger and keeps the measurement private."""
 
     def __init__(self) -> None:
         self.images = 0
@@ -280,7 +282,7 @@ def _trainer(
         accumulate_grad_batches=accumulate,
         gradient_clip_val=grad_clip,
         logger=logger if logger is not None else False,
-        callbacks=[checkpoint, *callbacks],
+        callbacks=[checkpoint, *([LearningRateMonitor("step")] if logger is not None else []), *callbacks],
         enable_progress_bar=hw.progress_bar,
         enable_model_summary=False,
         log_every_n_steps=hw.log_every_n_steps,
@@ -332,7 +334,7 @@ def _fit_detector_stage(
     batches = len(datamodule.train_dataloader())
     steps_per_epoch = math.ceil(batches / stage_cfg.accumulate)
     module = _STAGE_CLASSES[stage](
-        model, stage_cfg, steps_per_epoch=steps_per_epoch, conf_thres=settings.model.conf_thres
+        model, stage_cfg, steps_per_epoch=steps_per_epoch, conf_thres=settings.model.conf_thres, seed=seed
     )
     config = _stage_config(settings, stage, modality, seed)
     tags = {"seed": seed, "modality": modality, "stage": stage, "artifact_key": key}
