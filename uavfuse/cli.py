@@ -166,6 +166,9 @@ def main() -> None:
     from uavfuse.config import register_configs
 
     register_configs()
+    from uavfuse.stages.common import quiet_lightning
+
+    quiet_lightning()
     task = globals()[command.target]
     sys.argv = [sys.argv[0], *args[len(command.words) :]]
     hydra.main(config_path=str(CONF_DIR), config_name=command.config_name, version_base="1.3")(task)()

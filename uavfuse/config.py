@@ -79,7 +79,7 @@ class TrainerConfig:
 
 @dataclass
 class LoggerConfig:
-    """MLflow (``conf/logger``). ``tracking_uri`` None = ``sqlite:///<cwd>/mlflow.db``; ``tags`` go on
+    """MLflow (the ``logger`` group). ``tracking_uri`` None = ``sqlite:///<cwd>/mlflow.db``; ``tags`` go on
     every run (e.g. git sha, study); ``enabled`` False trains without a logger."""
 
     enabled: bool = True

@@ -23,7 +23,9 @@ has no ramped decay over buffers with a checkpointable update count in one objec
 from __future__ import annotations
 
 import copy
+import logging
 import math
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -252,3 +254,27 @@ def set_frozen_norm_eval(module: nn.Module) -> None:
     for mod in module.modules():
         if isinstance(mod, _NORM_TYPES) and not any(p.requires_grad for p in mod.parameters()):
             mod.eval()
+
+
+# Lines Lightning prints for every training stage: an advertisement and the same device banner each time.
+LIGHTNING_BANNERS = (
+    "💡",
+    "GPU available:",
+    "TPU available:",
+    "HPU available:",
+    "Using bfloat16",
+    "Using 16bit",
+)
+
+
+def _no_banner(record: logging.LogRecord) -> bool:
+    return not str(record.getMessage()).startswith(LIGHTNING_BANNERS)
+
+
+def quiet_lightning() -> None:
+    """Keep the console to one progress bar per stage: drop Lightning's per-stage banners
+    (:data:`LIGHTNING_BANNERS`; its warnings and errors stay) and a deprecation warning raised inside
+    its own pytree helper. Call once per process (the CLI, and each stream-building worker)."""
+    for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
+        logging.getLogger(name).addFilter(_no_banner)
+    warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)")

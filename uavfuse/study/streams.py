@@ -22,6 +22,7 @@ from uavfuse.errors import ConfigError
 from uavfuse.evaluation import SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
+from uavfuse.stages.common import quiet_lightning
 from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
 from uavfuse.study.training import train_gate, train_stream
@@ -99,6 +100,7 @@ def _build_stream_process(cfg: dict, modality: str, seed: int, store_root: str, 
     import torch
 
     multiprocessing.set_start_method(None, force=True)  # data workers fork as in a plain run, not spawn
+    quiet_lightning()
     torch.set_num_threads(threads)
     build_stream(OmegaConf.create(cfg), modality, seed, ArtifactStore(store_root))
 

@@ -5,17 +5,18 @@ unknown key or a wrong type fails):
 
 - ``data``: :class:`uavfuse.data.datamodule.StreamDataConfig` (``modality`` and ``seed`` are set per
   call; ``batch_size`` per stage);
-- ``model``: :class:`ModelConfig`; ``train``: :class:`TrainConfig` (one sub-config per stage, plus
-  ``precision``); ``trainer``: :class:`TrainerConfig` (hardware, progress, checkpoint cadence);
-  ``logger``: :class:`LoggerConfig` (MLflow).
+- ``model``, ``train``, ``trainer``, ``logger``: :class:`uavfuse.config.ModelConfig`, ``TrainConfig`` (one
+  sub-config per stage, plus ``precision``), ``TrainerConfig`` (hardware, progress, checkpoint cadence,
+  profiler) and ``LoggerConfig`` (MLflow; every stage is one run, ``kind=train``).
 
 Artifact keys (:class:`~uavfuse.study.artifacts.ArtifactStore`): stage name + the resolved config the
-stage depends on — the data settings that shape training batches (all but :data:`DATA_NOT_IN_KEY`:
-loader plumbing and the evaluation splits), the model settings (not the inference threshold), that
+stage depends on — the dataset's content fingerprint (never its path) and the data settings that shape
+training batches (all but :data:`DATA_NOT_IN_KEY`: loader plumbing and the evaluation splits), the
+model settings (initial weights by their digest) (not the inference threshold), that
 stage's train settings (not the validation cadence), ``precision``, the seed — + the upstream artifact
 key + the package version. A finished artifact is reused, never retrained. A stage killed mid-way
 resumes from ``<workdir>/last.ckpt`` (saved every ``trainer.checkpoint_every_n_steps`` optimizer steps)
-in the same MLflow run.
+in the same MLflow run, to the weights an uninterrupted run reaches (the loader resumes mid-epoch).
 
 Payload of a detector-stage artifact: ``weights.pt``, the EMA state_dict (load with
 ``torch.load(path, weights_only=True)`` or :func:`load_stage_model`); meta ``result``: ``model`` (the
