@@ -197,15 +197,15 @@ def test_crop_pads_small_image():
 @pytest.mark.parametrize("seed", range(8))
 def test_augment_train_boxes_enclose_target(seed):
     params = AugmentParams(
-        hsv_h=0.0, hsv_s=0.0, hsv_v=0.0, translate=0.1, scale=0.5, fliplr=0.5, crop=(32, 40)
+        hsv_h=0.0, hsv_s=0.0, hsv_v=0.0, translate=0.1, scale=0.5, fliplr=0.5, train_crop=32
     )
     box = (30, 20, 44, 31)
     img = white_box_image(64, 80, box)
     out, boxes = augment_train(img, np.array([box], float), params, np.random.default_rng(seed))
-    assert out.shape == (32, 40, 3) and boxes.shape[1] == 4 and len(boxes) <= 1
+    assert out.shape == (32, 32, 3) and boxes.shape[1] == 4 and len(boxes) <= 1
     if len(boxes):
         assert assert_white_matches_box(out, boxes[0]) > 0
-        assert (boxes >= 0).all() and (boxes[:, [0, 2]] <= 40).all() and (boxes[:, [1, 3]] <= 32).all()
+        assert (boxes >= 0).all() and (boxes[:, [0, 2]] <= 32).all() and (boxes[:, [1, 3]] <= 32).all()
     again, boxes_again = augment_train(img, np.array([box], float), params, np.random.default_rng(seed))
     np.testing.assert_array_equal(again, out)
     np.testing.assert_array_equal(boxes_again, boxes)

@@ -50,20 +50,31 @@ BORDER_VALUE = 114
 """Grey fill of letterbox padding, affine borders and crop padding (YOLOv5's value)."""
 
 
-@dataclass(frozen=True)
+@dataclass
 class AugmentParams:
-    """Training augmentation settings (YOLOv5 defaults; ``crop`` = (h, w) or None for full frames)."""
+    """Training augmentation settings (YOLOv5 defaults); ``StreamDataConfig`` extends it, so these are the
+    ``data.*`` keys and their one declaration."""
 
     hsv_h: float = 0.015
+    """HSV hue gain (fraction)."""
     hsv_s: float = 0.7
+    """HSV saturation gain (fraction)."""
     hsv_v: float = 0.4
+    """HSV value gain (fraction)."""
     translate: float = 0.1
+    """Random translation, ± fraction of the input width / height."""
     scale: float = 0.5
+    """Random scale gain: s ~ U(1 − scale, 1 + scale)."""
     fliplr: float = 0.5
-    crop: tuple[int, int] | None = None
+    """Probability of a left-right flip."""
+    train_crop: int | None = None
+    """Side of square random training crops of the letterboxed frame (CPU recipe: 96); None = full frames."""
     crop_target_prob: float = 0.8
-    min_side: float = 2.0
-    min_area_frac: float = 0.4
+    """Probability that a training crop is placed to contain the target (else anywhere)."""
+    min_box_side: float = 2.0
+    """Drop a target whose clipped box has a side below this many input pixels."""
+    min_box_area_frac: float = 0.4
+    """Drop a target when less than this fraction of its box area remains inside the image."""
 
 
 def hsv_jitter(img: np.ndarray, gains: tuple[float, float, float], rng: np.random.Generator) -> np.ndarray:
@@ -236,14 +247,15 @@ def augment_train(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Full training augmentation of a letterboxed frame: affine → crop (if set) → flip → HSV → filter.
 
-    img H×W×3 uint8, boxes xyxy [N, 4] in its pixels. Returns (image uint8 [h, w, 3] with (h, w) =
-    ``params.crop`` or (H, W), boxes float64 [M, 4] xyxy clipped to it, M ≤ N). All randomness comes
+    img H×W×3 uint8, boxes xyxy [N, 4] in its pixels. Returns (image uint8 [h, w, 3] with h = w =
+    ``params.train_crop`` or (H, W), boxes float64 [M, 4] xyxy clipped to it, M ≤ N). All randomness comes
     from ``rng`` (a fixed number of draws per step, so one seed gives one result).
     """
     img, boxes = random_affine(img, boxes, translate=params.translate, scale=params.scale, rng=rng)
-    if params.crop is not None:
-        img, boxes = random_crop(img, boxes, params.crop, target_prob=params.crop_target_prob, rng=rng)
+    if params.train_crop is not None:
+        crop = (params.train_crop, params.train_crop)
+        img, boxes = random_crop(img, boxes, crop, target_prob=params.crop_target_prob, rng=rng)
     if rng.random() < params.fliplr:
         img, boxes = hflip(img, boxes)
     img = hsv_jitter(img, (params.hsv_h, params.hsv_s, params.hsv_v), rng)
-    return img, clip_and_filter(boxes, img.shape[:2], params.min_side, params.min_area_frac)
+    return img, clip_and_filter(boxes, img.shape[:2], params.min_box_side, params.min_box_area_frac)

@@ -79,9 +79,10 @@ __all__ = [
 ]
 
 
-@dataclass
-class StreamDataConfig:
-    """Data of one modality's training stage (Hydra structured config; defaults = the study's)."""
+@dataclass(kw_only=True)
+class StreamDataConfig(AugmentParams):
+    """Data of one modality's training stage (Hydra structured config; defaults = the study's); the
+    augmentation keys come from :class:`~uavfuse.data.augment.AugmentParams`."""
 
     root: str
     """Dataset root in the Anti-UAV layout (``<root>/{train,val,test}/<sequence>/``); required."""
@@ -105,22 +106,6 @@ class StreamDataConfig:
     """Keep workers alive between epochs; takes effect only when num_workers > 0."""
     seed: int = 0
     """Seed of the shuffling order and of every sample's augmentation."""
-    hsv_h: float = 0.015
-    """HSV hue gain (fraction)."""
-    hsv_s: float = 0.7
-    """HSV saturation gain (fraction)."""
-    hsv_v: float = 0.4
-    """HSV value gain (fraction)."""
-    translate: float = 0.1
-    """Random translation, ± fraction of the input width / height."""
-    scale: float = 0.5
-    """Random scale gain: s ~ U(1 − scale, 1 + scale)."""
-    fliplr: float = 0.5
-    """Probability of a left-right flip."""
-    train_crop: int | None = None
-    """Side of square random training crops of the letterboxed frame (CPU recipe: 128); None = full frames."""
-    crop_target_prob: float = 0.8
-    """Probability that a training crop is placed to contain the target (else anywhere)."""
     frame_stride: int = 1
     """Use every k-th paired frame of each sequence (train, val and test)."""
     max_frames_per_sequence: int | None = None
@@ -129,10 +114,6 @@ class StreamDataConfig:
     """Folder of the JPEG frame cache (one sub-folder per dataset root); None = decode per access."""
     jpeg_quality: int = 95
     """JPEG quality of the frame cache."""
-    min_box_side: float = 2.0
-    """Drop a target whose clipped box has a side below this many input pixels."""
-    min_box_area_frac: float = 0.4
-    """Drop a target when less than this fraction of its box area remains inside the image."""
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
@@ -165,23 +146,6 @@ class StreamDataConfig:
             raise ConfigError(f"data.jpeg_quality must lie in [0, 100], got {self.jpeg_quality!r}")
         if self.min_box_side < 0:
             raise ConfigError(f"data.min_box_side must be >= 0, got {self.min_box_side!r}")
-
-    @property
-    def augment(self) -> AugmentParams:
-        """The training augmentation these settings describe."""
-        crop = None if self.train_crop is None else (self.train_crop, self.train_crop)
-        return AugmentParams(
-            hsv_h=self.hsv_h,
-            hsv_s=self.hsv_s,
-            hsv_v=self.hsv_v,
-            translate=self.translate,
-            scale=self.scale,
-            fliplr=self.fliplr,
-            crop=crop,
-            crop_target_prob=self.crop_target_prob,
-            min_side=self.min_box_side,
-            min_area_frac=self.min_box_area_frac,
-        )
 
 
 def as_stream_config(config: StreamDataConfig | DictConfig | Mapping[str, Any]) -> StreamDataConfig:
@@ -444,7 +408,7 @@ class StreamDataModule(L.LightningDataModule):
         cfg = self.config
         if stage in (None, "fit") and self.train_set is None:
             index, reader = self._index(cfg.train_split)
-            self.train_set = TrainFrameDataset(index, reader, self.img_size, cfg.augment, cfg.seed)
+            self.train_set = TrainFrameDataset(index, reader, self.img_size, cfg, cfg.seed)
         if stage in (None, "fit", "validate") and self.val_set is None:
             self.val_set = self._full_frames(cfg.val_split)
         if stage in (None, "test") and self.test_set is None:

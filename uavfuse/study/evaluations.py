@@ -25,6 +25,7 @@ from uavfuse.evaluation.job import CALIBRATION_SPLIT, check_acc_variant, check_t
 from uavfuse.evaluation.version import code_version
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import METHODS
+from uavfuse.report.collect import CELL
 from uavfuse.study.mlflow_runs import (
     Tracking,
     finished_run,
@@ -53,13 +54,14 @@ class EvalJob:
 
     @property
     def tags(self) -> dict[str, str]:
-        return {
+        values = {
             "seed": str(self.seed),
             "fusion": self.method,
             "lambda": str(float(self.lam)),
             "encoding": self.encoding,
             "theta_cls": str(self.theta_cls),
         }
+        return {name: values[name] for name in CELL}
 
 
 def eval_config(cfg: DictConfig | Mapping[str, Any]) -> EvalConfig:
