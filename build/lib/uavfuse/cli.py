@@ -1,0 +1,178 @@
+"""The ``uavfuse`` console script: ``uavfuse <command words> [hydra overrides]``, and every Hydra task.
+
+``main()`` matches the leading words of ``sys.argv`` against ``COMMANDS``, removes them from
+``sys.argv`` and runs the command's task under ``hydra.main`` with the repository's ``conf/`` folder
+(the package is installed editable) and the command's primary config. Everything after the words is
+Hydra's: overrides (``key=value``), ``--help``, ``--cfg job``, ``-m`` and so on; with no command words
+(``uavfuse -m experiment=paper``) the command is ``run``. The tasks below are thin: each calls one
+plain function of the study driver (:mod:`uavfuse.study.driver`) or the synthetic generator and prints
+its result. They import that code when they run, so ``uavfuse --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from omegaconf import DictConfig
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+
+
+@dataclass(frozen=True)
+class Command:
+    """One CLI command: its words, Hydra primary config (in ``conf/``), task (a function of this module)
+    and a one-line help."""
+
+    words: tuple[str, ...]
+    config_name: str
+    target: str
+    help: str
+
+
+COMMANDS: tuple[Command, ...] = (
+    Command(
+        ("data", "synth"),
+        "data_synth",
+        "synth",
+        "write the synthetic Anti-UAV RGB-T dataset (synth=tiny|default|paper out=<dir> seed=<n>)",
+    ),
+    Command(
+        ("run",),
+        "config",
+        "run",
+        "the main job: train, record, fuse, evaluate, benchmark, report (experiment=default|smoke|paper)",
+    ),
+    Command(
+        ("train",),
+        "config",
+        "train",
+        "train (or reuse) both streams' stages and the gate",
+    ),
+    Command(("infer",), "config", "infer", "per-frame records of both streams on every split"),
+    Command(("report",), "config", "report", "rebuild reports/<study>/ from the MLflow runs"),
+    Command(
+        ("bench",),
+        "config",
+        "bench",
+        "the efficiency table: params, GFLOPs, FPS per method",
+    ),
+)
+DEFAULT_COMMAND = ("run",)
+
+
+def usage(commands: tuple[Command, ...] = COMMANDS) -> str:
+    """The command list printed by ``uavfuse --help`` and for an unknown command."""
+    width = max(len(" ".join(c.words)) for c in commands)
+    lines = [
+        "usage: uavfuse <command> [hydra overrides, e.g. key=value | --help | --cfg job]",
+        "",
+        "commands:",
+    ]
+    lines += [f"  {' '.join(c.words):{width}s}  {c.help}" for c in commands]
+    lines += ["", "Run `uavfuse <command> --help` for that command's config groups and options."]
+    return "\n".join(lines)
+
+
+def find_command(args: list[str]) -> Command | None:
+    """The command whose words start ``args`` (the longest match), or None."""
+    matches = [c for c in COMMANDS if tuple(args[: len(c.words)]) == c.words]
+    return max(matches, key=lambda c: len(c.words)) if matches else None
+
+
+# --- the Hydra tasks ----------------------------------------------------------------------------------
+def synth(cfg: DictConfig) -> None:
+    """``uavfuse data synth``: generate ``cfg.synth`` into ``cfg.out`` (relative to the start directory)."""
+    from uavfuse.data.synth import generate_dataset
+    from uavfuse.data.synth.config import as_synth_config
+
+    summary = generate_dataset(
+        as_synth_config(cfg.synth),
+        Path(cfg.out),
+        overwrite=bool(cfg.overwrite),
+        num_workers=int(cfg.num_workers),
+    )
+    what = "generated" if summary.created else "already complete (same config hash), nothing done"
+    print(f"synthetic dataset at {summary.root}: {what} in {summary.seconds:.1f} s")
+    for split, names in summary.splits.items():
+        print(f"  {split:5s} {len(names):4d} sequences, {summary.frames[split]:6d} frames per modality")
+    print("  presence " + ", ".join(f"{m} {p:.3f}" for m, p in summary.presence.items()))
+    print("  attributes (sequences) " + ", ".join(f"{k} {v}" for k, v in summary.attribute_counts.items()))
+    print(f"  config_hash {summary.config_hash}")
+
+
+def run(cfg: DictConfig) -> None:
+    """``uavfuse run``: the main job (or, under ``-m``, one sweep job)."""
+    from uavfuse.study import driver
+
+    bench, report = driver.main_job(cfg)
+    if bench is not None:
+        print(bench.table.to_string())
+    if report is not None:
+        print(report.summary())
+
+
+def train(cfg: DictConfig) -> None:
+    """``uavfuse train``: both streams' stages and a gate per encoding for every seed."""
+    from uavfuse.study import driver
+
+    for seed, artifacts in driver.train_all(cfg).items():
+        for encoding, gate in artifacts.gates.items():
+            print(f"seed {seed}: gate ({encoding}) {gate.path}")
+
+
+def infer(cfg: DictConfig) -> None:
+    """``uavfuse infer``: per-frame records of both streams on every split for every seed."""
+    from uavfuse.study import driver
+
+    for seed, artifacts in driver.infer_all(cfg).items():
+        for split, streams in artifacts.records.items():
+            for modality, artifact in streams.items():
+                print(f"seed {seed} {split:5s} {modality:9s} {artifact.path / 'records.parquet'}")
+
+
+def report(cfg: DictConfig) -> None:
+    """``uavfuse report``: rebuild ``reports/<study>/`` from MLflow."""
+    from uavfuse.study import driver
+
+    print(driver.rebuild_report(cfg).summary())
+
+
+def bench(cfg: DictConfig) -> None:
+    """``uavfuse bench``: the efficiency run alone."""
+    from uavfuse.study import driver
+
+    result = driver.bench_only(cfg)
+    print("an identical bench run exists: nothing timed" if result is None else result.table.to_string())
+
+
+def main() -> None:
+    """Entry point of the ``uavfuse`` console script (reads and rewrites ``sys.argv``)."""
+    args = sys.argv[1:]
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(usage())
+        return
+    command = find_command(args)
+    if command is None and ("=" in args[0] or args[0].startswith("-")):  # `uavfuse -m experiment=...`
+        command, args = find_command(list(DEFAULT_COMMAND)), [*DEFAULT_COMMAND, *args]
+    if command is None:
+        # "uavfuse data" lists the data commands; anything else lists them all
+        below = tuple(c for c in COMMANDS if len(args) < len(c.words) and c.words[: len(args)] == tuple(args))
+        print(f"uavfuse: unknown command {' '.join(args)!r}\n\n{usage(below or COMMANDS)}", file=sys.stderr)
+        raise SystemExit(2)
+    import hydra
+
+    from uavfuse.config import register_configs
+
+    register_configs()
+    from uavfuse.stages.common import quiet_lightning
+
+    quiet_lightning()
+    task = globals()[command.target]
+    sys.argv = [sys.argv[0], *args[len(command.words) :]]
+    hydra.main(config_path=str(CONF_DIR), config_name=command.config_name, version_base="1.3")(task)()
+
+
+if __name__ == "__main__":
+    main()

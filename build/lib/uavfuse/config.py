@@ -1,0 +1,184 @@
+"""The root structured config of every study command, registered in Hydra's ConfigStore as ``study_schema``.
+
+Every key a study reads is declared here, with its one default: ``conf/config.yaml`` puts this schema
+first in its defaults list, so composition runs in struct mode and a key that is not declared — a typo
+in an experiment file or on the command line — fails with Hydra's "not in struct" error. The YAML
+files only select a group option (``model=tiny``, ``train=demo``, …) or override a value; the defaults
+of code built from a plain mapping (``StreamDataModule(dict(root=...))``, ``parse_settings``) are these
+same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.datamodule.StreamDataConfig`), ``model``,
+``train``, ``trainer``, ``logger``, ``eval``, ``dataset`` (with ``synth``), ``bench``, ``report``,
+``paths``; root keys ``study``, ``seeds``, ``modalities``, ``stream_workers``, ``img_size``, ``phase``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from uavfuse.data.datamodule import StreamDataConfig
+from uavfuse.data.synth.config import SynthConfig
+from uavfuse.data.synth.config import register_configs as register_synth_configs
+from uavfuse.errors import ConfigError
+from uavfuse.fusion.methods import METHODS
+from uavfuse.stages.baseline import DetectorStageConfig
+from uavfuse.stages.evidential import EvidentialConfig
+from uavfuse.stages.gate import GateConfig
+from uavfuse.stages.gaussian import GaussianConfig
+
+PRECISIONS = ("32-true", "bf16-mixed", "16-mixed")
+SCHEMA_NAME = "study_schema"
+
+
+@dataclass
+class ModelConfig:
+    """Detector architecture (``conf/model``). ``anchors``: "default", "auto" or pixels [L][A][2]."""
+
+    name: str = "yolov5s"
+    depth_multiple: float = 0.33
+    width_multiple: float = 0.50
+    num_classes: int = 1
+    levels: list[int] = field(default_factory=lambda: [3, 4, 5])
+    anchors: Any = "default"
+    anchors_per_level: int = 3
+    evidence_activation: str = "relu"
+    init_from: str | None = None
+    conf_thres: float = 0.25
+
+
+@dataclass
+class TrainConfig:
+    """Training recipe of every stage (``conf/train``), by default the study's (DESIGN.md §3; the
+    baseline accumulates 4 batches of 16, YOLOv5's nominal batch 64); ``precision`` is Lightning's."""
+
+    precision: str = "32-true"
+    baseline: DetectorStageConfig = field(default_factory=lambda: DetectorStageConfig(accumulate=4))
+    gaussian: GaussianConfig = field(default_factory=GaussianConfig)
+    evidential: EvidentialConfig = field(default_factory=EvidentialConfig)
+    gate: GateConfig = field(default_factory=GateConfig)
+
+    def __post_init__(self) -> None:
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"train.precision must be one of {PRECISIONS}, got {self.precision!r}")
+
+
+@dataclass
+class TrainerConfig:
+    """Hardware and bookkeeping (``conf/trainer``); none of it enters an artifact key. ``accelerator``
+    cpu | gpu | auto (Lightning's, and the device of inference and the bench); ``checkpoint_every_n_steps``
+    the last.ckpt cadence a killed stage resumes from; ``profiler`` Lightning's (None | simple | advanced);
+    ``infer_batch_size`` frames per batch of record inference."""
+
+    accelerator: str = "cpu"
+    devices: int = 1
+    progress_bar: bool = True
+    log_every_n_steps: int = 10
+    checkpoint_every_n_steps: int = 200
+    profiler: str | None = None
+    infer_batch_size: int = 32
+
+
+@dataclass
+class LoggerConfig:
+    """MLflow (the ``logger`` group). ``tracking_uri`` None = ``sqlite:///<cwd>/mlflow.db``; ``tags`` go on
+    every run (e.g. git sha, study); ``enabled`` False trains without a logger."""
+
+    enabled: bool = True
+    tracking_uri: str | None = None
+    experiment_name: str = "uavfuse"
+    tags: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class EvalConfig:
+    """Which evaluations a study runs (the ``eval`` group): every method, λ = 1 and the study's encoding
+    by default. ``lambdas`` apply to dbf/dbf_doc only (the other methods do not depend on λ and run
+    once, tagged λ = ``default_lambda``); ``encodings`` vacuous | objectness; ``theta_cls`` is ``auto``
+    (calibrated on val over {0.05, …, 0.95}, applied unchanged on test) or a number in (0, 1];
+    ``acc_variant`` one of antiuav, edtc, sa."""
+
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    lambdas: list[float] = field(default_factory=lambda: [1.0])
+    default_lambda: float = 1.0
+    encodings: list[str] = field(default_factory=lambda: ["vacuous"])
+    theta_cls: Any = "auto"
+    acc_variant: str = "antiuav"
+
+
+@dataclass
+class DatasetConfig:
+    """Where the study's data comes from: ``generate`` the synthetic set (``synth``) when ``data.root``
+    holds no dataset (it is a no-op when the same synthetic config is there); False = real data only."""
+
+    generate: bool = True
+    synth: SynthConfig = field(default_factory=SynthConfig)
+
+
+@dataclass
+class BenchConfig:
+    """The efficiency run of the main job (``uavfuse.bench``): on or off, the split whose frames it
+    decodes, the throughput batch, untimed warm-up and timed repeats per method and mode."""
+
+    enabled: bool = True
+    split: str = "test"
+    batch_size: int = 8
+    warmup: int = 3
+    repeats: int = 10
+
+
+@dataclass
+class ReportConfig:
+    """Whether the main job and a sweep end by writing ``reports/<study>/``."""
+
+    enabled: bool = True
+
+
+@dataclass
+class PathsConfig:
+    """Where a study reads and writes; ``root`` is ``$UAVFUSE_ROOT`` or the start directory."""
+
+    root: str = "${oc.env:UAVFUSE_ROOT,.}"
+    data: str = "${paths.root}/data"
+    artifacts: str = "${paths.root}/artifacts"
+    reports: str = "${paths.root}/reports"
+    mlflow_artifacts: str = "${paths.root}/mlartifacts"
+
+
+def _study_data() -> StreamDataConfig:
+    return StreamDataConfig(root="${paths.data}/synth/${dataset.synth.name}")
+
+
+def _study_logger() -> LoggerConfig:
+    return LoggerConfig(tracking_uri="sqlite:///${paths.root}/mlflow.db", experiment_name="${study}")
+
+
+@dataclass
+class StudyConfig:
+    """The root config (module docs). ``study``: the MLflow experiment and ``reports/<study>/`` folder;
+    ``stream_workers``: processes training (seed, modality) streams side by side, the cores split
+    between them; ``img_size``: network input [H, W] per modality (null = the study's IR 512×640, RGB
+    640×640); ``phase``: all | train | eval (a sweep's two phases; eval jobs never train)."""
+
+    study: str = "default"
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    modalities: list[str] = field(default_factory=lambda: ["infrared", "visible"])
+    stream_workers: int = 1
+    img_size: dict[str, Any] = field(default_factory=lambda: {"infrared": None, "visible": None})
+    phase: str = "all"
+    dataset: DatasetConfig = field(default_factory=DatasetConfig)
+    data: StreamDataConfig = field(default_factory=_study_data)
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    trainer: TrainerConfig = field(default_factory=TrainerConfig)
+    logger: LoggerConfig = field(default_factory=_study_logger)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    bench: BenchConfig = field(default_factory=BenchConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)
+    paths: PathsConfig = field(default_factory=PathsConfig)
+
+
+def register_configs() -> None:
+    """Register :class:`StudyConfig` as ``study_schema`` and the synthetic generator's schemas."""
+    from hydra.core.config_store import ConfigStore
+
+    register_synth_configs()
+    ConfigStore.instance().store(name=SCHEMA_NAME, node=StudyConfig)

@@ -1,0 +1,474 @@
+"""Per-modality training and validation data: ``StreamDataModule`` (Lightning), its Datasets and collate.
+
+One sample = one frame of one modality (DESIGN.md §3, §8):
+
+- train: frame → letterbox to ``img_size`` (H, W) → ``uavfuse.data.augment.augment_train`` (random
+  scale/translate, optional ``train_crop`` × ``train_crop`` window placed around the target with
+  probability ``crop_target_prob``, left-right flip, HSV jitter, box clip/filter) → ImageNet
+  normalisation → float32 [3, h, w].
+- val / test: the full letterboxed frame, no augmentation, with the per-image meta of
+  ``uavfuse.data.stream`` (sequence, frame, original size, ratio, pad, GT exist and GT box in original
+  pixels) for the exact inverse mapping and scoring.
+
+Batches (``collate_frames``): ``images`` float32 [B, 3, h, w]; ``targets`` float32 [M, 6] =
+(image index in batch, class 0, cx, cy, w, h) in network-input pixels after letterbox/augment/crop — a
+frame whose target is absent, or whose box keeps < 40 % of its area or a side < 2 px inside the
+image, adds no row (label boxes are first clipped to the original frame, so the 40 % refer to the
+visible part of the labelled box); ``meta``: dict of per-image NumPy columns / lists (train: only
+``sequence`` and ``frame``, since crops and affine maps make ratio/pad meaningless there).
+
+Sampling: ``uavfuse.data.sampling`` (``frame_stride`` and ``max_frames_per_sequence``, the same rule on
+every split). Frames are read from a ``FrameCache`` (JPEGs) under
+``<cache_dir>/<sha256(resolved dataset root)[:16]>/``, one folder per dataset root as ``FrameCache``
+requires (its entries are keyed by split and sequence name and validated against the source video's
+path, size and mtime, so reruns reuse them and a changed video is re-extracted); ``setup`` extracts the
+configured modality of every sampled sequence once, in the main process. ``cache_dir=None`` decodes from
+the video per access (slow seeks; for tests and small data).
+
+Determinism: ``SeededSampler`` draws, per epoch, a permutation and one augmentation seed per sample
+from ``numpy.random.default_rng([seed, epoch])``; a sample's augmentation uses only its own seed, so a
+seed gives the same batches whatever ``num_workers`` is. The loaders get a ``torch.Generator``
+seeded with ``seed``, from which torch seeds each worker's torch / NumPy / ``random`` state;
+``seed_worker`` (the ``worker_init_fn``) seeds OpenCV's generator from it too. OpenCV runs
+single-threaded in every process (set once, in the parent, at import): ``cv2.setNumThreads`` called
+inside a forked worker blocks forever, and a forked copy of a live OpenCV thread pool can deadlock.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import lightning as L
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+from torch.utils.data import DataLoader, Dataset, Sampler
+from tqdm.auto import tqdm
+
+from uavfuse.data.augment import AugmentParams, augment_train, clip_and_filter
+from uavfuse.data.dataset import AntiUAVDataset
+from uavfuse.data.frame_cache import FrameCache
+from uavfuse.data.layout import MODALITIES
+from uavfuse.data.letterbox import letterbox, scale_boxes_to_input
+from uavfuse.data.sampling import FrameIndex, build_frame_index
+from uavfuse.data.stream import resolve_img_size, to_network_tensor
+from uavfuse.errors import ConfigError
+
+# OpenCV's own thread pool does not survive fork(): a DataLoader worker forked after OpenCV ran in the
+# parent can deadlock in it. Sequential OpenCV in every process (the DataLoader workers supply the
+# parallelism) is the standard remedy, the one YOLOv5 itself applies.
+cv2.setNumThreads(0)
+
+__all__ = [
+    "FrameReader",
+    "FullFrameDataset",
+    "SeededSampler",
+    "StreamDataConfig",
+    "StreamDataModule",
+    "TrainFrameDataset",
+    "as_stream_config",
+    "collate_frames",
+    "seed_worker",
+]
+
+
+@dataclass(kw_only=True)
+class StreamDataConfig(AugmentParams):
+    """Data of one modality's training stage (Hydra structured config; defaults = the study's); the
+    augmentation keys come from :class:`~uavfuse.data.augment.AugmentParams`."""
+
+    root: str
+    """Dataset root in the Anti-UAV layout (``<root>/{train,val,test}/<sequence>/``); required."""
+    modality: str = "infrared"
+    """Stream to load: "infrared" or "visible"."""
+    img_size: list[int] | None = None
+    """Network input [H, W]; None = the modality default (infrared [512, 640], visible [640, 640])."""
+    train_split: str = "train"
+    """Split used by ``train_dataloader``."""
+    val_split: str = "val"
+    """Split used by ``val_dataloader``."""
+    test_split: str = "test"
+    """Split used by ``test_dataloader``."""
+    batch_size: int = 64
+    """Frames per batch (train, val and test)."""
+    num_workers: int = 2
+    """DataLoader worker processes (0 = load in the main process)."""
+    pin_memory: bool = True
+    """Pin batches in page-locked memory; takes effect only when CUDA is available."""
+    persistent_workers: bool = True
+    """Keep workers alive between epochs; takes effect only when num_workers > 0."""
+    seed: int = 0
+    """Seed of the shuffling order and of every sample's augmentation."""
+    frame_stride: int = 1
+    """Use every k-th paired frame of each sequence (train, val and test)."""
+    max_frames_per_sequence: int | None = None
+    """At most this many of the strided frames per sequence, evenly spaced; None = all."""
+    cache_dir: str | None = "~/.cache/uavfuse/frames"
+    """Folder of the JPEG frame cache (one sub-folder per dataset root); None = decode per access."""
+    jpeg_quality: int = 95
+    """JPEG quality of the frame cache."""
+
+    def __post_init__(self) -> None:
+        if self.modality not in MODALITIES:
+            raise ConfigError(f"data.modality must be one of {MODALITIES}, got {self.modality!r}")
+        resolve_img_size(self.modality, self.img_size)
+        ints = {"batch_size": 1, "frame_stride": 1, "num_workers": 0, "seed": 0, "jpeg_quality": 0}
+        for name, low in ints.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ConfigError(f"data.{name} must be an int >= {low}, got {value!r}")
+        for name in ("train_crop", "max_frames_per_sequence"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+                raise ConfigError(f"data.{name} must be None or an int >= 1, got {value!r}")
+        for name in (
+            "hsv_h",
+            "hsv_s",
+            "hsv_v",
+            "translate",
+            "fliplr",
+            "crop_target_prob",
+        ):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"data.{name} must lie in [0, 1], got {getattr(self, name)!r}")
+        if not 0.0 <= self.min_box_area_frac <= 1.0:
+            raise ConfigError(f"data.min_box_area_frac must lie in [0, 1], got {self.min_box_area_frac!r}")
+        if not 0.0 <= self.scale < 1.0:
+            raise ConfigError(f"data.scale must lie in [0, 1), got {self.scale!r}")
+        if self.jpeg_quality > 100:
+            raise ConfigError(f"data.jpeg_quality must lie in [0, 100], got {self.jpeg_quality!r}")
+        if self.min_box_side < 0:
+            raise ConfigError(f"data.min_box_side must be >= 0, got {self.min_box_side!r}")
+
+
+def as_stream_config(config: StreamDataConfig | DictConfig | Mapping[str, Any]) -> StreamDataConfig:
+    """A validated ``StreamDataConfig`` from itself, an OmegaConf node or a plain mapping."""
+    if isinstance(config, StreamDataConfig):
+        return dataclasses.replace(config)  # re-runs validation
+    if isinstance(config, DictConfig):
+        try:
+            config = OmegaConf.to_container(config, resolve=True, throw_on_missing=True)
+        except OmegaConfBaseException as exc:
+            raise ConfigError(f"data config cannot be resolved: {exc}") from exc
+    if not isinstance(config, Mapping):
+        raise ConfigError(f"data config must be a mapping or StreamDataConfig, got {type(config).__name__}")
+    known = {f.name for f in dataclasses.fields(StreamDataConfig)}
+    unknown = sorted(set(config) - known)
+    if unknown:
+        raise ConfigError(f"unknown data config keys {unknown}; known: {sorted(known)}")
+    return StreamDataConfig(**config)
+
+
+class FrameReader:
+    """Random access to frame ``t`` of ``modality`` of sequence position ``s`` of a split (picklable)."""
+
+    def __init__(self, dataset: AntiUAVDataset, modality: str, cache: FrameCache | None):
+        self.dataset, self.modality, self.cache = dataset, modality, cache
+
+    def read(self, seq_pos: int, frame: int) -> np.ndarray:
+        """H×W×3 uint8 RGB."""
+        seq = self.dataset[seq_pos]
+        if self.cache is not None:
+            return self.cache.read(seq, self.modality, frame)
+        return next(iter(seq.frames(self.modality, frame, frame + 1)))
+
+
+def _label_boxes(index: FrameIndex, i: int) -> np.ndarray:
+    """Labelled box of index row i as xyxy [0 or 1, 4] in original pixels, clipped to the frame."""
+    if not index.exist[i]:
+        return np.zeros((0, 4), dtype=np.float64)
+    x, y, w, h = index.boxes[i]
+    width, height = index.frame_size[index.seq[i]]
+    return np.clip(np.array([[x, y, x + w, y + h]]), 0.0, [width, height, width, height])
+
+
+def _target_rows(boxes_xyxy: np.ndarray) -> torch.Tensor:
+    """xyxy [n, 4] → float32 [n, 5] = (class 0, cx, cy, w, h)."""
+    b = boxes_xyxy
+    rows = np.stack(
+        (
+            np.zeros(len(b)),
+            (b[:, 0] + b[:, 2]) / 2,
+            (b[:, 1] + b[:, 3]) / 2,
+            b[:, 2] - b[:, 0],
+            b[:, 3] - b[:, 1],
+        ),
+        axis=1,
+    )
+    return torch.from_numpy(rows.astype(np.float32).reshape(-1, 5))
+
+
+class TrainFrameDataset(Dataset):
+    """Augmented training samples of a ``FrameIndex``.
+
+    Item key: ``(i, draw_seed)`` from ``SeededSampler`` (augmentation seeded by ``draw_seed``) or a plain
+    ``i`` (seeded by ``[seed, i]``). Item: ``{"image": float32 [3, h, w], "targets": float32 [n, 5]
+    (class, cx, cy, w, h), "meta": {"sequence", "frame"}}``.
+    """
+
+    def __init__(
+        self,
+        index: FrameIndex,
+        reader: FrameReader,
+        img_size: tuple[int, int],
+        params: AugmentParams,
+        seed: int = 0,
+    ):
+        self.index, self.reader, self.img_size, self.params, self.seed = index, reader, img_size, params, seed
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, key: int | tuple[int, int]) -> dict:
+        i, draw = key if isinstance(key, tuple) else (key, None)
+        rng = np.random.default_rng([self.seed, i] if draw is None else draw)
+        frame = int(self.index.frame[i])
+        img, ratio, pad = letterbox(self.reader.read(int(self.index.seq[i]), frame), self.img_size)
+        boxes = scale_boxes_to_input(_label_boxes(self.index, i), ratio, pad)
+        img, boxes = augment_train(img, boxes, self.params, rng)
+        return {
+            "image": to_network_tensor(img),
+            "targets": _target_rows(boxes),
+            "meta": {"sequence": self.index.names[self.index.seq[i]], "frame": frame},
+        }
+
+
+class FullFrameDataset(Dataset):
+    """Un-augmented full letterboxed frames of a ``FrameIndex`` with scoring meta (``uavfuse.data.stream``).
+
+    Item: ``{"image": float32 [3, H, W], "targets": float32 [n, 5], "meta": {...}}``; targets are the
+    label clipped to the frame and filtered as in training (``min_side``, ``min_area_frac``).
+    """
+
+    def __init__(
+        self,
+        index: FrameIndex,
+        reader: FrameReader,
+        img_size: tuple[int, int],
+        min_side: float = 2.0,
+        min_area_frac: float = 0.4,
+    ):
+        self.index, self.reader, self.img_size = index, reader, img_size
+        self.min_side, self.min_area_frac = min_side, min_area_frac
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> dict:
+        frame = int(self.index.frame[i])
+        raw = self.reader.read(int(self.index.seq[i]), frame)
+        img, ratio, pad = letterbox(raw, self.img_size)
+        boxes = scale_boxes_to_input(_label_boxes(self.index, i), ratio, pad)
+        boxes = clip_and_filter(boxes, self.img_size, self.min_side, self.min_area_frac)
+        return {
+            "image": to_network_tensor(img),
+            "targets": _target_rows(boxes),
+            "meta": {
+                "sequence": self.index.names[self.index.seq[i]],
+                "frame": frame,
+                "orig_size": raw.shape[1::-1],
+                "ratio": ratio,
+                "pad": pad,
+                "gt_exist": bool(self.index.exist[i]),
+                "gt_box": self.index.boxes[i],
+            },
+        }
+
+
+_META_DTYPES = {"frame": np.int64, "orig_size": np.int64, "ratio": np.float64, "pad": np.int64}
+
+
+def collate_frames(samples: list[dict]) -> dict:
+    """Stack items into ``{"images": [B, 3, h, w], "targets": [M, 6], "meta": {column: list | ndarray}}``."""
+    targets = [s["targets"] for s in samples]
+    counts = torch.tensor([len(t) for t in targets], dtype=torch.int64)
+    image_index = torch.repeat_interleave(torch.arange(len(samples), dtype=torch.float32), counts)
+    meta: dict[str, Any] = {}
+    for key, first in samples[0]["meta"].items():
+        values = [s["meta"][key] for s in samples]
+        meta[key] = values if isinstance(first, str) else np.asarray(values, dtype=_META_DTYPES.get(key))
+    return {
+        "images": torch.stack([s["image"] for s in samples]),
+        "targets": torch.cat((image_index[:, None], torch.cat(targets).reshape(-1, 5)), dim=1),
+        "meta": meta,
+    }
+
+
+class SeededSampler(Sampler):
+    """Yields ``(index, draw_seed)`` for a random permutation of ``range(n)``, fixed by (seed, epoch).
+
+    The epoch is the one last given to ``set_epoch`` (Lightning calls it before every epoch), else the
+    number of completed passes.
+    """
+
+    def __init__(self, n: int, seed: int):
+        self.n, self.seed, self.epoch, self.start = n, seed, 0, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def skip_next(self, samples: int) -> None:
+        """The next pass starts at position ``samples`` of its permutation (resuming a killed epoch)."""
+        self.start = int(samples)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        rng = np.random.default_rng([self.seed, self.epoch])
+        order = rng.permutation(self.n)
+        draws = rng.integers(0, 2**63 - 1, size=self.n, dtype=np.int64)
+        start, self.start = self.start, 0
+        self.epoch += 1
+        return iter(zip(order[start:].tolist(), draws[start:].tolist(), strict=True))
+
+
+class ResumableLoader(DataLoader):
+    """The training DataLoader, resumable mid-epoch (Lightning's ``state_dict`` / ``load_state_dict``
+    protocol): the state is the number of the epoch's batches the trainer has consumed (``consumed()``,
+    read from its progress when a checkpoint is written, so batches a fetcher prefetched do not count);
+    after ``load_state_dict`` the next pass of the :class:`SeededSampler` starts after them, without
+    loading a skipped frame. Since every sample's augmentation is seeded by its position, a stage killed
+    at any step and resumed sees exactly the batches an uninterrupted run sees."""
+
+    def __init__(self, *args: Any, consumed: Callable[[], int], **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._consumed = consumed
+
+    def state_dict(self) -> dict[str, int]:
+        return {"batches": int(self._consumed())}
+
+    def load_state_dict(self, state: Mapping[str, int]) -> None:
+        self.sampler.skip_next(int(state["batches"]) * int(self.batch_size))
+
+
+def seed_worker(worker_id: int) -> None:
+    """DataLoader ``worker_init_fn``: seeds OpenCV's RNG from the worker's torch seed (torch itself seeds
+    torch / NumPy / ``random`` per worker from the loader's generator)."""
+    cv2.setRNGSeed(torch.initial_seed() % 2**31)
+
+
+class StreamDataModule(L.LightningDataModule):
+    """Train / val / test loaders of one modality (module doc); ``setup`` indexes and caches the splits."""
+
+    def __init__(self, config: StreamDataConfig | DictConfig | Mapping[str, Any]):
+        super().__init__()
+        self.config = as_stream_config(config)
+        self.img_size = resolve_img_size(self.config.modality, self.config.img_size)
+        self.train_set: TrainFrameDataset | None = None
+        self.val_set: FullFrameDataset | None = None
+        self.test_set: FullFrameDataset | None = None
+
+    @property
+    def train_size(self) -> tuple[int, int]:
+        """(h, w) of training images: the crop, else ``img_size``."""
+        crop = self.config.train_crop
+        return self.img_size if crop is None else (crop, crop)
+
+    def frame_cache(self) -> FrameCache | None:
+        """The cache of this dataset root (None when ``cache_dir`` is None)."""
+        if self.config.cache_dir is None:
+            return None
+        root_key = hashlib.sha256(str(Path(self.config.root).expanduser().resolve()).encode()).hexdigest()[
+            :16
+        ]
+        return FrameCache(Path(self.config.cache_dir).expanduser() / root_key, self.config.jpeg_quality)
+
+    def _index(self, split: str) -> tuple[FrameIndex, FrameReader]:
+        cfg = self.config
+        dataset = AntiUAVDataset(Path(cfg.root).expanduser(), split)
+        index = build_frame_index(
+            dataset,
+            cfg.modality,
+            frame_stride=cfg.frame_stride,
+            max_frames_per_sequence=cfg.max_frames_per_sequence,
+        )
+        cache = self.frame_cache()
+        if cache is not None:
+            pending = [dataset[int(s)] for s in np.unique(index.seq)]
+            pending = [seq for seq in pending if not cache.is_complete(seq, cfg.modality)]
+            for seq in tqdm(pending, desc=f"frame cache {split}/{cfg.modality}", unit="seq", disable=None):
+                cache.materialise(seq, cfg.modality)
+        return index, FrameReader(dataset, cfg.modality, cache)
+
+    def _full_frames(self, split: str) -> FullFrameDataset:
+        index, reader = self._index(split)
+        cfg = self.config
+        return FullFrameDataset(index, reader, self.img_size, cfg.min_box_side, cfg.min_box_area_frac)
+
+    def setup(self, stage: str | None = None) -> None:
+        """Index (and cache) the splits the stage needs: fit → train + val, validate → val, test → test."""
+        cfg = self.config
+        if stage in (None, "fit") and self.train_set is None:
+            index, reader = self._index(cfg.train_split)
+            self.train_set = TrainFrameDataset(index, reader, self.img_size, cfg, cfg.seed)
+        if stage in (None, "fit", "validate") and self.val_set is None:
+            self.val_set = self._full_frames(cfg.val_split)
+        if stage in (None, "test") and self.test_set is None:
+            self.test_set = self._full_frames(cfg.test_split)
+
+    def train_box_wh(self) -> np.ndarray:
+        """float64 [N, 2] (w, h) of the training split's labelled boxes (present frames, clipped to the
+        frame) in letterboxed input pixels, before augmentation; for the anchor refit."""
+        if self.train_set is None:
+            self.setup("fit")
+        index = self.train_set.index
+        ratios = np.empty((len(index.names), 2))
+        for size in np.unique(index.frame_size, axis=0):
+            width, height = (int(v) for v in size)
+            _, ratio, _ = letterbox(np.zeros((height, width, 3), np.uint8), self.img_size)
+            ratios[(index.frame_size == size).all(axis=1)] = ratio
+        present = index.exist
+        x, y, w, h = index.boxes[present].T
+        width, height = index.frame_size[index.seq[present]].T
+        visible_wh = np.stack(
+            (np.minimum(x + w, width) - np.maximum(x, 0), np.minimum(y + h, height) - np.maximum(y, 0)),
+            axis=1,
+        )
+        return np.clip(visible_wh, 0, None) * ratios[index.seq[present]]
+
+    def _loader(
+        self, dataset: Dataset, sampler: Sampler | None, loader: type = DataLoader, **extra
+    ) -> DataLoader:
+        cfg = self.config
+        return loader(
+            dataset,
+            batch_size=cfg.batch_size,
+            sampler=sampler,
+            shuffle=False,
+            num_workers=cfg.num_workers,
+            collate_fn=collate_frames,
+            pin_memory=cfg.pin_memory and torch.cuda.is_available(),
+            persistent_workers=cfg.persistent_workers and cfg.num_workers > 0,
+            worker_init_fn=seed_worker,
+            generator=torch.Generator().manual_seed(cfg.seed),
+            **extra,
+        )
+
+    def _require(self, dataset: Dataset | None, stage: str) -> Dataset:
+        if dataset is None:
+            raise RuntimeError(f"StreamDataModule.setup({stage!r}) must run before this loader is requested")
+        return dataset
+
+    def train_dataloader(self) -> DataLoader:
+        dataset = self._require(self.train_set, "fit")
+        sampler = SeededSampler(len(dataset), self.config.seed)
+        return self._loader(dataset, sampler, ResumableLoader, consumed=self._consumed_batches)
+
+    def _consumed_batches(self) -> int:
+        """Batches of the current epoch the trainer has processed (0 without a trainer)."""
+        trainer = self.trainer
+        return 0 if trainer is None else int(trainer.fit_loop.epoch_loop.batch_progress.current.processed)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader(self._require(self.val_set, "validate"), None)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader(self._require(self.test_set, "test"), None)

@@ -1,0 +1,139 @@
+"""Network-input preprocessing and sequential streaming of a split's frames for inference.
+
+Preprocessing (shared with the training/validation loaders in ``uavfuse.data.datamodule``): a frame
+(H×W×3 uint8 RGB) is letterboxed to the modality's input size (``uavfuse.data.letterbox``,
+grey 114 padding), then ``(x / 255 − mean) / std`` with the ImageNet statistics, channels first:
+float32 [3, H', W'].
+
+Batch format (``iter_split_batches`` and the validation loader): a dict with
+``images`` float32 [B, 3, H', W'] and ``meta``, a dict of per-image columns:
+
+- ``sequence``: list[str] of sequence names; ``frame``: int64[B] paired frame index;
+- ``orig_size``: int64[B, 2] ``(W, H)`` of the original frame;
+- ``ratio``: float64[B, 2] ``(r_w, r_h)`` and ``pad``: int64[B, 2] ``(left, top)`` as returned by
+  ``letterbox``, so ``scale_boxes_to_original(boxes, ratio, pad)`` maps network-input boxes back exactly;
+- ``gt_exist``: bool[B]; ``gt_box``: float64[B, 4] ``[x, y, w, h]`` top-left in original pixels
+  (the label as read, NaN where absent).
+
+Meta columns are NumPy arrays on purpose: Lightning moves only tensors to the accelerator, so the
+bookkeeping stays on the host in float64.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from numbers import Integral
+
+import numpy as np
+import torch
+
+from uavfuse.data.dataset import AntiUAVDataset, check_modality
+from uavfuse.data.letterbox import letterbox
+from uavfuse.data.sampling import sampled_frames
+from uavfuse.errors import ConfigError, DatasetError
+
+__all__ = [
+    "DEFAULT_IMG_SIZE",
+    "IMAGENET_MEAN",
+    "IMAGENET_STD",
+    "iter_split_batches",
+    "resolve_img_size",
+    "to_network_tensor",
+]
+
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+DEFAULT_IMG_SIZE = {"infrared": (512, 640), "visible": (640, 640)}
+"""Network input (H, W) per modality (DESIGN.md §3): thermal native 640×512, RGB resized to 640×640."""
+
+# (x / 255 - mean) / std = x * _SCALE - _OFFSET, per channel, computed in float64 and stored as float32
+_SCALE = (1.0 / (255.0 * np.asarray(IMAGENET_STD))).astype(np.float32)[:, None, None]
+_OFFSET = (np.asarray(IMAGENET_MEAN) / np.asarray(IMAGENET_STD)).astype(np.float32)[:, None, None]
+
+
+def resolve_img_size(modality: str, img_size: tuple[int, int] | list[int] | None) -> tuple[int, int]:
+    """(H, W) of the network input: ``img_size`` if given (two positive ints), else the modality default."""
+    check_modality(modality)
+    if img_size is None:
+        return DEFAULT_IMG_SIZE[modality]
+    values = list(img_size) if isinstance(img_size, list | tuple) else []
+    if len(values) != 2 or not all(
+        isinstance(v, Integral) and not isinstance(v, bool) and v >= 1 for v in values
+    ):
+        raise ConfigError(f"img_size must be two positive ints (H, W), got {img_size!r}")
+    return int(values[0]), int(values[1])
+
+
+def to_network_tensor(images: np.ndarray) -> torch.Tensor:
+    """uint8 RGB [H, W, 3] or [B, H, W, 3] → ImageNet-normalised float32 [3, H, W] or [B, 3, H, W].
+
+    In NumPy: channels are moved first while still uint8, then converted and scaled in place, which is
+    several times faster on a CPU than the same element-wise ops on a channels-last torch view.
+    """
+    if images.dtype != np.uint8 or images.ndim not in (3, 4) or images.shape[-1] != 3:
+        raise ValueError(f"expected uint8 [..., H, W, 3] images, got {images.dtype} {images.shape}")
+    x = np.ascontiguousarray(np.moveaxis(images, -1, -3)).astype(np.float32)
+    x *= _SCALE
+    x -= _OFFSET
+    return torch.from_numpy(x)
+
+
+def iter_split_batches(
+    dataset: AntiUAVDataset,
+    modality: str,
+    *,
+    img_size: tuple[int, int],
+    batch_size: int,
+    frame_stride: int = 1,
+) -> Iterator[dict]:
+    """Yield batches (format: module doc) of every sequence's frames ``0, k, 2k, ... < seq.num_frames``.
+
+    Sequences in dataset order, frames ascending, each exactly once; each video is decoded sequentially
+    (``seq.frames``) and at most one batch of frames is held, so memory does not grow with sequence
+    length. Batches are filled across sequence boundaries (only the last one may be short); use
+    ``meta["sequence"]`` to split per sequence. Raises DatasetError if a stream yields fewer frames than
+    its header promised.
+    """
+    check_modality(modality)
+    height, width = resolve_img_size(modality, img_size)
+    if isinstance(batch_size, bool) or batch_size < 1:
+        raise ConfigError(f"batch_size must be >= 1, got {batch_size!r}")
+    buffer = np.empty((batch_size, height, width, 3), dtype=np.uint8)
+    rows: list[tuple] = []
+
+    def flush() -> dict:
+        count = len(rows)
+        names, frames, sizes, ratios, pads, exist, boxes = zip(*rows, strict=True)
+        batch = {
+            "images": to_network_tensor(buffer[:count]),
+            "meta": {
+                "sequence": list(names),
+                "frame": np.asarray(frames, dtype=np.int64),
+                "orig_size": np.asarray(sizes, dtype=np.int64).reshape(count, 2),
+                "ratio": np.asarray(ratios, dtype=np.float64).reshape(count, 2),
+                "pad": np.asarray(pads, dtype=np.int64).reshape(count, 2),
+                "gt_exist": np.asarray(exist, dtype=bool),
+                "gt_box": np.asarray(boxes, dtype=np.float64).reshape(count, 4),
+            },
+        }
+        rows.clear()
+        return batch
+
+    for seq in dataset:
+        track = seq.track(modality)
+        wanted = sampled_frames(seq.num_frames, frame_stride)
+        decoded = 0
+        for t, frame in zip(wanted, seq.frames(modality, 0, seq.num_frames, frame_stride), strict=False):
+            img, ratio, pad = letterbox(frame, (height, width), auto=False)
+            buffer[len(rows)] = img
+            rows.append((seq.name, t, frame.shape[1::-1], ratio, pad, track.exist[t], track.boxes[t]))
+            decoded += 1
+            if len(rows) == batch_size:
+                yield flush()
+        if decoded != wanted.size:
+            raise DatasetError(
+                f"{track.stream.path}: yielded {decoded} of the {wanted.size} frames expected "
+                f"(stride {frame_stride}, {seq.num_frames} paired frames)"
+            )
+    if rows:
+        yield flush()

@@ -1,0 +1,168 @@
+"""One evaluation job: a method on a seed's val and test records → metrics, curves and tables.
+
+θ_cls is calibrated on val (``theta="auto"``: the grid of :data:`THETA_GRID`, best Acc) or fixed, and
+the same θ is applied unchanged on test. The result is what an MLflow evaluation run logs (see
+``uavfuse.study.mlflow_runs``): scalar metrics keyed ``<split>/<name>``, and per split the
+sparsification curve, reliability data, θ-sweep curve (val), attribute breakdown and, for single
+streams, the size-stratified σ̂² table and σ̂² samples by outcome.
+
+``<split>/fps`` (when the streams' inference times are given): frames per second of the whole
+method, ``1 / (Σ_m t_m + t_fusion)`` with t_m the seconds per frame of stream m's record inference
+over the split (decoding, letterbox, forward, post-processing; see ``uavfuse.study.inference``) and
+t_fusion this job's fusion time per frame (encoding, fusion, DMS, gate signal and score).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import pandas as pd
+
+from uavfuse.errors import ConfigError
+from uavfuse.evaluation.analyses import (
+    attribute_breakdown,
+    conflict_taxonomy,
+    sigma2_by_outcome,
+    size_stratified_sigma2,
+)
+from uavfuse.evaluation.scoring import (
+    THETA_GRID,
+    belief_calibration,
+    calibrate_theta,
+    score_candidates,
+    split_metrics,
+)
+from uavfuse.fusion.methods import STREAM_METHODS, GateFn, MethodOutput, apply_method
+from uavfuse.metrics import ACC_VARIANTS, sparsification
+from uavfuse.records.paired import PairedFrames
+
+SPLITS = ("val", "test")
+CALIBRATION_SPLIT = "val"
+
+
+@dataclass
+class Evaluation:
+    """Everything one (method, λ, encoding, θ mode) evaluation produced, ready to log."""
+
+    metrics: dict[str, float] = field(default_factory=dict)
+    tables: dict[str, pd.DataFrame] = field(default_factory=dict)
+    has_attributes: bool = True
+
+
+def _sparsification_table(out, scored, theta) -> pd.DataFrame:
+    frames = out.emitted(theta) & scored.present
+    if frames.sum() < 2:
+        return pd.DataFrame(columns=["fraction", "curve", "oracle"])
+    s = sparsification(1.0 - scored.iou[frames], out.sigma2[frames])
+    return pd.DataFrame({"fraction": s.fractions, "curve": s.curve, "oracle": s.oracle})
+
+
+def _reliability_table(out, scored) -> pd.DataFrame:
+    c = belief_calibration(out, scored.present)
+    return pd.DataFrame(
+        {
+            "bin_lo": c.bin_edges[:-1],
+            "bin_hi": c.bin_edges[1:],
+            "confidence": c.bin_confidence,
+            "accuracy": c.bin_accuracy,
+            "count": c.bin_count,
+        }
+    )
+
+
+def check_theta(theta: str | float) -> float | None:
+    """None for ``"auto"``, else θ as a float in (0, 1]; ConfigError otherwise."""
+    if theta == "auto":
+        return None
+    try:
+        value = float(theta)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not 0.0 < value <= 1.0:
+        raise ConfigError(f"theta_cls must be 'auto' or a number in (0, 1], got {theta!r}")
+    return value
+
+
+def check_acc_variant(variant: str) -> str:
+    if variant not in ACC_VARIANTS:
+        raise ConfigError(f"acc_variant must be one of {ACC_VARIANTS}, got {variant!r}")
+    return variant
+
+
+def _fps(out: MethodOutput, fusion_seconds: float, stream_seconds: Mapping[str, float]) -> float:
+    per_frame = sum(stream_seconds[m] for m in out.modalities) + fusion_seconds / max(len(out.source), 1)
+    return 1.0 / per_frame if per_frame > 0 else float("nan")
+
+
+def evaluate_method(
+    splits: Mapping[str, PairedFrames],
+    method: str,
+    *,
+    lam: float = 1.0,
+    encoding: str = "vacuous",
+    theta: str | float = "auto",
+    gate: GateFn | None = None,
+    acc_variant: str = "antiuav",
+    stream_seconds: Mapping[str, Mapping[str, float]] | None = None,
+) -> Evaluation:
+    """Evaluate ``method`` on ``splits`` (must hold ``val``; ``test`` when present).
+    ``stream_seconds[split][modality]``: seconds per frame of that stream's inference (for ``fps``)."""
+    if CALIBRATION_SPLIT not in splits:
+        raise ConfigError(f"evaluation needs the val split (to calibrate θ_cls); got {sorted(splits)}")
+    theta_value = check_theta(theta)
+    check_acc_variant(acc_variant)
+    result = Evaluation()
+    outputs, fusion_seconds = {}, {}
+    for split, paired in splits.items():
+        started = time.perf_counter()
+        outputs[split] = apply_method(method, paired, lam=lam, encoding=encoding, gate=gate)
+        fusion_seconds[split] = time.perf_counter() - started
+    scored = {s: score_candidates(outputs[s], splits[s]) for s in splits}
+    if theta_value is None:
+        val = CALIBRATION_SPLIT
+        theta_value, curve = calibrate_theta(outputs[val], scored[val], splits[val], acc_variant)
+        result.tables["curves/theta_sweep_val"] = pd.DataFrame({"theta": THETA_GRID, "acc": curve})
+    for split, paired in splits.items():
+        out, sc = outputs[split], scored[split]
+        metrics = split_metrics(out, sc, paired, theta_value, acc_variant)
+        metrics.update(conflict_taxonomy(paired, encoding))
+        if stream_seconds is not None and split in stream_seconds:
+            metrics["fps"] = _fps(out, fusion_seconds[split], stream_seconds[split])
+        result.metrics.update({f"{split}/{k}": v for k, v in metrics.items()})
+        result.tables[f"curves/sparsification_{split}"] = _sparsification_table(out, sc, theta_value)
+        result.tables[f"curves/reliability_{split}"] = _reliability_table(out, sc)
+        attributes = attribute_breakdown(out, sc, paired, theta_value, acc_variant)
+        if attributes is None:
+            result.has_attributes = False
+        else:
+            result.tables[f"tables/attributes_{split}"] = attributes
+        if method in STREAM_METHODS:
+            modality = STREAM_METHODS[method]
+            result.tables[f"tables/sigma2_size_{split}"] = size_stratified_sigma2(paired, modality)
+            samples = sigma2_by_outcome(paired, modality)
+            result.tables[f"curves/sigma2_{split}"] = pd.concat(
+                [pd.DataFrame({"sigma2": v, "outcome": k}) for k, v in samples.items()], ignore_index=True
+            )
+    return result
+
+
+def evaluate_paired(
+    paired: PairedFrames,
+    method: str,
+    *,
+    lam: float = 1.0,
+    encoding: str = "vacuous",
+    theta_cls: float,
+    acc_variant: str = "antiuav",
+    gate: GateFn | None = None,
+) -> dict[str, float]:
+    """The scalar metrics of ``method`` on one split's paired frames at a fixed θ_cls (the same
+    functions an evaluation job calls per split)."""
+    theta = check_theta(theta_cls)
+    if theta is None:
+        raise ConfigError("theta_cls must be a number in (0, 1] here; calibration needs the val split")
+    check_acc_variant(acc_variant)
+    out = apply_method(method, paired, lam=lam, encoding=encoding, gate=gate)
+    return split_metrics(out, score_candidates(out, paired), paired, theta, acc_variant)

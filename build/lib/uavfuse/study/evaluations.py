@@ -1,0 +1,179 @@
+"""Evaluation jobs of a study: which (seed, method, λ, encoding) it evaluates, and one job as an MLflow run.
+
+An evaluation's identity (:func:`run_evaluation`) covers the experiment, the seed, its full settings
+(:func:`eval_settings`), the input artifact keys and the evaluation code's version; a job whose
+identity already has a FINISHED run is not evaluated again, so the aggregation never counts a
+configuration twice and a changed setting is always evaluated anew.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from uavfuse.config import EvalConfig
+from uavfuse.data.fingerprint import dataset_fingerprint
+from uavfuse.errors import ConfigError
+from uavfuse.evaluation import SPLITS, THETA_GRID, evaluate_method
+from uavfuse.evaluation.job import CALIBRATION_SPLIT, check_acc_variant, check_theta
+from uavfuse.evaluation.version import code_version
+from uavfuse.evidential import ENCODINGS
+from uavfuse.fusion.methods import METHODS
+from uavfuse.report.collect import CELL
+from uavfuse.study.mlflow_runs import (
+    Tracking,
+    finished_run,
+    git_sha,
+    log_evaluation,
+    mark_requested,
+    run_identity,
+)
+from uavfuse.study.streams import SeedArtifacts, paired_splits
+from uavfuse.study.training import load_gate
+
+log = logging.getLogger(__name__)
+LAMBDA_METHODS = ("dbf", "dbf_doc")
+
+
+@dataclass(frozen=True)
+class EvalJob:
+    """One evaluation: a table cell of the report (its :attr:`tags`, the run-tag contract of
+    ``uavfuse.report.collect.CELL``)."""
+
+    seed: int
+    method: str
+    lam: float
+    encoding: str
+    theta_cls: str = "auto"
+
+    @property
+    def tags(self) -> dict[str, str]:
+        values = {
+            "seed": str(self.seed),
+            "fusion": self.method,
+            "lambda": str(float(self.lam)),
+            "encoding": self.encoding,
+            "theta_cls": str(self.theta_cls),
+        }
+        return {name: values[name] for name in CELL}
+
+
+def eval_config(cfg: DictConfig | Mapping[str, Any]) -> EvalConfig:
+    node = OmegaConf.merge(OmegaConf.structured(EvalConfig), cfg.get("eval") or {})
+    ev = EvalConfig(**OmegaConf.to_container(node, resolve=True))
+    unknown = sorted(set(ev.methods) - set(METHODS)) + sorted(set(ev.encodings) - set(ENCODINGS))
+    if unknown:
+        raise ConfigError(
+            f"eval: unknown methods/encodings {unknown}; methods {METHODS}, encodings {ENCODINGS}"
+        )
+    check_theta(ev.theta_cls)
+    check_acc_variant(ev.acc_variant)
+    return ev
+
+
+JOB_AXES = ("methods", "lambdas", "default_lambda", "encodings")
+
+
+def eval_settings(job: EvalJob, ev: EvalConfig) -> dict[str, Any]:
+    """The full configuration of one evaluation (logged as ``eval.*`` params, part of its identity):
+    the job's method, λ and encoding, every other :class:`EvalConfig` setting (so a setting added
+    there enters the identity by itself), the θ grid, the splits and the calibration split."""
+    others = {k: v for k, v in dataclasses.asdict(ev).items() if k not in JOB_AXES}
+    return {
+        "method": job.method,
+        "lambda": float(job.lam),
+        "encoding": job.encoding,
+        **others,
+        "theta_cls": str(ev.theta_cls),
+        "theta_grid": list(THETA_GRID) if ev.theta_cls == "auto" else [],
+        "splits": list(SPLITS),
+        "calibration_split": CALIBRATION_SPLIT,
+    }
+
+
+def expand_jobs(
+    seeds: Sequence[int],
+    methods: Sequence[str],
+    lambdas: Sequence[float],
+    encodings: Sequence[str],
+    thetas: Sequence[Any],
+    default_lambda: float = 1.0,
+) -> list[EvalJob]:
+    """Every evaluation over these axes; λ varies only for the DBF methods (the others run once, at
+    ``default_lambda``). The one expansion rule of a study's runs (its jobs, a sweep's expected cells)."""
+    jobs = []
+    for seed, method, encoding, theta in itertools.product(seeds, methods, encodings, thetas):
+        lams = lambdas if method in LAMBDA_METHODS else [default_lambda]
+        jobs += [EvalJob(int(seed), method, float(lam), encoding, str(theta)) for lam in lams]
+    return list(dict.fromkeys(jobs))
+
+
+def eval_jobs(seeds: Sequence[int], ev: EvalConfig) -> list[EvalJob]:
+    """Every (seed, method, λ, encoding) an experiment evaluates, at its θ_cls mode."""
+    return expand_jobs(seeds, ev.methods, ev.lambdas, ev.encodings, [ev.theta_cls], ev.default_lambda)
+
+
+def gate_encodings(ev: EvalConfig) -> list[str]:
+    """The encodings a gate is trained for: every evaluated encoding when ``gated`` is evaluated."""
+    return list(ev.encodings) if "gated" in ev.methods else []
+
+
+def dataset_kind(cfg: DictConfig) -> str:
+    """``synthetic`` when the dataset root holds the synthetic generator's manifest, else ``real``."""
+    return "synthetic" if dataset_fingerprint(cfg.data.root).startswith("synth:") else "real"
+
+
+def run_evaluation(
+    cfg: DictConfig, job: EvalJob, seed_artifacts: SeedArtifacts, tracking: Tracking, splits=None
+) -> str | None:
+    """Evaluate one job and log it as a child run. Its identity covers the experiment, the seed, the
+    full evaluation settings (:func:`eval_settings`), the input artifact keys and the evaluation
+    code's version; an identity with a FINISHED run is not evaluated again (returns None), and that
+    run is marked as requested now, so the report takes it as its cell's latest."""
+    ev = eval_config(cfg)
+    settings = eval_settings(job, ev)
+    inputs = seed_artifacts.input_keys(SPLITS, job.encoding, job.method)
+    version = code_version()
+    identity = run_identity(tracking.experiment, job.seed, settings, inputs, version)
+    existing = finished_run(tracking.uri, tracking.experiment_id, identity)
+    if existing:
+        mark_requested(tracking.uri, existing)
+        log.info("evaluation %s exists (run %s), skipped", job, existing)
+        return None
+    splits = splits if splits is not None else paired_splits(seed_artifacts)
+    gate = load_gate(seed_artifacts.gate(job.encoding)) if job.method == "gated" else None
+    evaluation = evaluate_method(
+        splits,
+        job.method,
+        lam=job.lam,
+        encoding=job.encoding,
+        theta=ev.theta_cls,
+        gate=gate,
+        acc_variant=ev.acc_variant,
+        stream_seconds={s: seed_artifacts.seconds_per_frame(s) for s in splits},
+    )
+    tags = {
+        **job.tags,
+        "acc_variant": ev.acc_variant,
+        "experiment": tracking.experiment,
+        "dataset": dataset_kind(cfg),
+        "git_sha": git_sha(),
+        "code_version": version,
+        "identity": identity,
+    }
+    params = {"eval": {**settings, "code_version": version}, "inputs": inputs}
+    return log_evaluation(
+        tracking.uri,
+        tracking.experiment_id,
+        evaluation,
+        tags=tags,
+        params=params,
+        parent_run_id=tracking.parent_run_id,
+        records={f"{s}/{m}": a for s in SPLITS for m, a in seed_artifacts.records[s].items()},
+    )

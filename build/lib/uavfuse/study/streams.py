@@ -1,0 +1,157 @@
+"""Training orchestration of a study: each (seed, modality) stream's stages and records, then the gates.
+
+Every output is an artifact (``uavfuse.study.artifacts``), so a second invocation, or an evaluation
+job of a sweep, reuses what exists and trains nothing. :func:`build_streams` trains the streams side
+by side in spawned processes (``stream_workers``); :func:`train_seed` then collects (or builds, in
+process) a seed's records on every split and a gate per encoding.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+from omegaconf import DictConfig, OmegaConf
+
+from uavfuse.errors import ConfigError
+from uavfuse.evaluation import SPLITS
+from uavfuse.records.paired import PairedFrames, pair_records
+from uavfuse.records.schema import read_records
+from uavfuse.stages.common import quiet_lightning
+from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
+from uavfuse.study.inference import infer_stream
+from uavfuse.study.training import train_gate, train_stream
+
+RECORD_SPLITS = ("train", "val", "test")
+
+
+def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
+    """``cfg`` with ``data.img_size`` set to this modality's input size."""
+    sized = OmegaConf.to_container(cfg, resolve=True)
+    sized["data"]["img_size"] = (cfg.get("img_size") or {}).get(modality)
+    return OmegaConf.create(sized)
+
+
+@dataclass(frozen=True)
+class SeedArtifacts:
+    """What evaluation of one seed consumes: records[split][modality] and the gate per encoding (a gate
+    learns from beliefs under one encoding and is applied under that encoding only)."""
+
+    records: Mapping[str, Mapping[str, Artifact]]
+    gates: Mapping[str, Artifact]
+
+    def input_keys(self, splits: Sequence[str], encoding: str, method: str) -> dict[str, str]:
+        """The artifact keys an evaluation of ``method`` under ``encoding`` reads."""
+        keys = {f"{s}/{m}": a.key for s in splits for m, a in self.records[s].items()}
+        if method == "gated":
+            keys["gate"] = self.gate(encoding).key
+        return keys
+
+    def gate(self, encoding: str) -> Artifact:
+        if encoding not in self.gates:
+            raise ConfigError(f"no gate trained for encoding {encoding!r} (trained: {sorted(self.gates)})")
+        return self.gates[encoding]
+
+    def seconds_per_frame(self, split: str) -> dict[str, float]:
+        """Each stream's record inference wall time per frame on ``split`` (its artifact's meta)."""
+        out = {}
+        for modality, artifact in self.records[split].items():
+            result = artifact.meta["result"]
+            out[modality] = float(result["seconds"]) / max(int(result["frames"]), 1)
+        return out
+
+
+def build_stream(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> dict[str, Artifact]:
+    """One stream's stages, then its records on every split (reused if present): {split: records}."""
+    scfg = stream_cfg(cfg, modality)
+    stages = train_stream(scfg, modality, seed, store)
+    weights = stages["evidential"]
+    return {split: infer_stream(scfg, modality, split, weights, store) for split in RECORD_SPLITS}
+
+
+def stream_is_built(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> bool:
+    """Whether every artifact of :func:`build_stream` exists (checked without building anything)."""
+    try:
+        build_stream(cfg, modality, seed, ArtifactStore(store.root, read_only=True))
+    except MissingArtifactError:
+        return False
+    return True
+
+
+def _die_with_parent(parent: int) -> None:
+    """Pool initializer: a daemon thread ends this worker once ``parent``, the study process, is no
+    longer its parent (it died, even by SIGKILL), so a killed main job leaves no trainer running; the
+    stage resumes from its last checkpoint on the next run."""
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _build_stream_process(cfg: dict, modality: str, seed: int, store_root: str, threads: int) -> None:
+    import torch
+
+    multiprocessing.set_start_method(None, force=True)  # data workers fork as in a plain run, not spawn
+    quiet_lightning()
+    torch.set_num_threads(threads)
+    build_stream(OmegaConf.create(cfg), modality, seed, ArtifactStore(store_root))
+
+
+def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
+    """Build every (seed, modality) stream of ``cfg`` in ``cfg.stream_workers`` spawned processes, each
+    with an equal share of this process's cores as torch threads (small convolutions scale poorly over
+    threads, so on a 2-core CPU two single-threaded streams train about 1.4× faster than one after the
+    other). A no-op for one worker or when everything is built: :func:`train_seed` then builds (or
+    reuses) the streams in process. The artifact store's locks keep concurrent builders apart."""
+    workers = cfg.get("stream_workers")
+    workers = 1 if workers is None else int(workers)
+    if workers < 1:
+        raise ConfigError(f"stream_workers must be >= 1, got {workers}")
+    if workers == 1 or store.read_only:
+        return
+    tasks = [(m, int(seed)) for seed in cfg.seeds for m in cfg.modalities]
+    tasks = [(m, seed) for m, seed in tasks if not stream_is_built(cfg, m, seed, store)]
+    workers = min(workers, len(tasks))
+    if workers <= 1:
+        return
+    threads = max(1, len(os.sched_getaffinity(0)) // workers)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    context = multiprocessing.get_context("spawn")
+    watch = {"initializer": _die_with_parent, "initargs": (os.getpid(),)}
+    with ProcessPoolExecutor(workers, mp_context=context, **watch) as pool:
+        root = str(store.root)
+        futures = [pool.submit(_build_stream_process, resolved, m, seed, root, threads) for m, seed in tasks]
+        try:
+            for future in futures:
+                future.result()
+        except BaseException:  # a failed or interrupted stream stops the queue (running ones finish)
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
+def train_seed(
+    cfg: DictConfig, seed: int, store: ArtifactStore, *, gate_encodings: Sequence[str] = ()
+) -> SeedArtifacts:
+    """Both streams' stages and records on every split, then one gate per encoding in
+    ``gate_encodings``, for ``seed`` (reused if present)."""
+    records: dict[str, dict[str, Artifact]] = {s: {} for s in RECORD_SPLITS}
+    for modality in cfg.modalities:
+        for split, artifact in build_stream(cfg, modality, seed, store).items():
+            records[split][modality] = artifact
+    gates = {e: train_gate(cfg, seed, records["train"], store, encoding=e) for e in gate_encodings}
+    return SeedArtifacts(records, gates)
+
+
+def paired_splits(seed_artifacts: SeedArtifacts, splits: Sequence[str] = SPLITS) -> dict[str, PairedFrames]:
+    return {
+        s: pair_records({m: read_records(a.path) for m, a in seed_artifacts.records[s].items()})
+        for s in splits
+    }

@@ -1,0 +1,499 @@
+"""Training driver: a stream's stages baseline → gaussian → evidential, and the gate, as artifacts.
+
+Config (an OmegaConf node or mapping with these groups; each is validated against its dataclass, so an
+unknown key or a wrong type fails):
+
+- ``data``: :class:`uavfuse.data.datamodule.StreamDataConfig` (``modality`` and ``seed`` are set per
+  call; ``batch_size`` per stage);
+- ``model``, ``train``, ``trainer``, ``logger``: :class:`uavfuse.config.ModelConfig`, ``TrainConfig`` (one
+  sub-config per stage, plus ``precision``), ``TrainerConfig`` (hardware, progress, checkpoint cadence,
+  profiler) and ``LoggerConfig`` (MLflow; every stage is one run, ``kind=train``).
+
+Artifact keys (:class:`~uavfuse.study.artifacts.ArtifactStore`): stage name + the resolved config the
+stage depends on — the dataset's content fingerprint (never its path) and the data settings that shape
+training batches (all but :data:`DATA_NOT_IN_KEY`: loader plumbing and the evaluation splits), the
+model settings (initial weights by their digest) (not the inference threshold), that
+stage's train settings (not the validation cadence), ``precision``, the seed — + the upstream artifact
+key + the package version. A finished artifact is reused, never retrained. A stage killed mid-way
+resumes from ``<workdir>/last.ckpt`` (saved every ``trainer.checkpoint_every_n_steps`` optimizer steps)
+in the same MLflow run, to the weights an uninterrupted run reaches (the loader resumes mid-epoch).
+
+Payload of a detector-stage artifact: ``weights.pt``, the EMA state_dict (load with
+``torch.load(path, weights_only=True)`` or :func:`load_stage_model`); meta ``result``: ``model`` (the
+``YOLOv5`` constructor kwargs, anchors in pixels included), ``global_step``, ``steps_per_epoch``,
+``val_ap50`` (final EMA weights), ``train_images_per_s``, ``train_seconds``, ``mlflow_run_id``.
+Anchors: ``model.anchors`` = ``default`` (YOLOv5's), ``auto`` (k-means refit on the training split's
+boxes in input pixels, done in the baseline stage and inherited downstream) or explicit ``[L][A][2]``
+pixels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import torch
+from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
+from lightning.pytorch.loggers import MLFlowLogger
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+from torch.utils.data import TensorDataset
+
+from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig
+from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
+from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
+from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict
+from uavfuse.errors import ConfigError
+from uavfuse.evidential import ENCODINGS, GateMLP
+from uavfuse.fusion.methods import gate_inputs
+from uavfuse.records.paired import pair_records
+from uavfuse.records.schema import read_records
+from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
+from uavfuse.stages.evidential import EvidentialStage
+from uavfuse.stages.gate import (
+    IR,
+    RGB,
+    GateStage,
+    gate_bce,
+    gate_loader,
+)
+from uavfuse.stages.gaussian import GaussianStage
+from uavfuse.study.artifacts import Artifact, ArtifactStore, artifact_key
+from uavfuse.study.mlflow_runs import default_tracking_uri, git_sha, log_params
+
+WEIGHTS_FILE = "weights.pt"
+LAST_CKPT = "last.ckpt"
+RUN_ID_FILE = "mlflow_run_id.txt"
+STREAM_STAGES = ("baseline", "gaussian", "evidential")
+# Data settings that only move bytes around or pick evaluation splits; they do not change what a stage learns.
+DATA_NOT_IN_KEY = ("num_workers", "pin_memory", "persistent_workers", "cache_dir", "val_split", "test_split")
+# Stage settings that only change what is logged.
+TRAIN_NOT_IN_KEY = ("val_every_steps", "validate")
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The validated groups of a config (see :func:`parse_settings`)."""
+
+    data: StreamDataConfig
+    model: ModelConfig
+    train: TrainConfig
+    trainer: TrainerConfig
+    logger: LoggerConfig
+
+
+def _group(cfg: Any, name: str, schema: type) -> Any:
+    node = cfg.get(name) if isinstance(cfg, Mapping | DictConfig) else None
+    node = {} if node is None else node
+    if isinstance(node, DictConfig):  # resolve interpolations (e.g. ${study}) while attached to the root
+        node = OmegaConf.to_container(node, resolve=True)
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(schema), node)
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"config group {name!r}: {err}") from err
+
+
+def parse_settings(cfg: DictConfig | Mapping[str, Any]) -> Settings:
+    """Validate the ``data``, ``model``, ``train``, ``trainer`` and ``logger`` groups of ``cfg``."""
+    if isinstance(cfg, Mapping):
+        cfg = OmegaConf.create(dict(cfg))
+    if cfg.get("data") is None:
+        raise ConfigError("config has no 'data' group (a dataset root is required)")
+    return Settings(
+        data=as_stream_config(cfg.data),
+        model=_group(cfg, "model", ModelConfig),
+        train=_group(cfg, "train", TrainConfig),
+        trainer=_group(cfg, "trainer", TrainerConfig),
+        logger=_group(cfg, "logger", LoggerConfig),
+    )
+
+
+def stream_data(settings: Settings, modality: str, seed: int, batch_size: int) -> StreamDataConfig:
+    """The data config of one stream and stage: ``modality``, ``seed`` and ``batch_size`` set."""
+    return dataclasses.replace(settings.data, modality=modality, seed=seed, batch_size=batch_size)
+
+
+def data_key(data: StreamDataConfig) -> dict[str, Any]:
+    """The data settings that enter an artifact key: the dataset by its content fingerprint, never its
+    path (so a moved checkout or data mounted elsewhere keeps every key); :data:`DATA_NOT_IN_KEY`
+    dropped."""
+    out = {k: v for k, v in dataclasses.asdict(data).items() if k not in DATA_NOT_IN_KEY}
+    del out["root"]
+    out["dataset"] = dataset_fingerprint(data.root)
+    return out
+
+
+def model_key(model: ModelConfig) -> dict[str, Any]:
+    """Model settings that shape training (the inference threshold is not one of them)."""
+    out = dataclasses.asdict(model)
+    del out["conf_thres"]
+    if out["init_from"] is not None:
+        out["init_from"] = file_digest(out["init_from"])
+    return out
+
+
+def _stage_config(settings: Settings, stage: str, modality: str, seed: int) -> dict[str, Any]:
+    stage_cfg = getattr(settings.train, stage)
+    return {
+        "data": data_key(stream_data(settings, modality, seed, stage_cfg.batch_size)),
+        "model": model_key(settings.model),
+        "train": {k: v for k, v in dataclasses.asdict(stage_cfg).items() if k not in TRAIN_NOT_IN_KEY},
+        "precision": settings.train.precision,
+        "seed": seed,
+    }
+
+
+# --- models --------------------------------------------------------------------------------------------
+def resolve_anchors(model: ModelConfig, datamodule: StreamDataModule, seed: int) -> Any:
+    """Anchor pixels [L][A][2] for ``YOLOv5(anchors=...)``: None (defaults), the k-means refit or the list."""
+    spec = model.anchors
+    if spec == "default" or spec is None:
+        return None
+    if spec == "auto":
+        wh = datamodule.train_box_wh()
+        return fit_anchors(wh, len(model.levels), model.anchors_per_level, seed=seed).tolist()
+    if isinstance(spec, str):
+        raise ConfigError(f"model.anchors must be 'default', 'auto' or [L][A][2] pixels, got {spec!r}")
+    return [[list(map(float, pair)) for pair in level] for level in spec]
+
+
+def baseline_model(model: ModelConfig, anchors: Any) -> YOLOv5:
+    """The baseline network (no extra heads), initialised from ``model.init_from`` when given."""
+    net = YOLOv5(
+        model.depth_multiple,
+        model.width_multiple,
+        model.num_classes,
+        gaussian=False,
+        evidential=False,
+        anchors=anchors,
+        levels=tuple(model.levels),
+        evidence_activation=model.evidence_activation,
+    )
+    if model.init_from is not None:
+        load_yolov5_state_dict(net, Path(model.init_from).expanduser())
+    return net
+
+
+def load_stage_model(artifact: Artifact, **overrides: Any) -> YOLOv5:
+    """The network of a detector-stage artifact with its EMA weights (``weights_only=True``); ``overrides``
+    change constructor flags (e.g. ``gaussian=True`` to grow a head; new heads keep their init)."""
+    config = dict(artifact.meta["result"]["model"])
+    config.update(overrides)
+    net = YOLOv5(**config)
+    load_yolov5_state_dict(net, artifact.path / WEIGHTS_FILE, load_anchors=True)
+    return net
+
+
+# --- Lightning plumbing --------------------------------------------------------------------------------
+class _Throughput(Callback):
+    """Training images per second over the training batches (validation excluded), for the stage
+    artifact's meta (``train_images_per_s``). Hand-written because Lightning's ``ThroughputMonitor``
+    only logs its numbers to the logger and keeps the measurement private."""
+
+    def __init__(self) -> None:
+        self.images = 0
+        self.seconds = 0.0
+        self._start = 0.0
+
+    def on_train_batch_start(
+        self, trainer: L.Trainer, module: L.LightningModule, batch: Any, idx: int
+    ) -> None:
+        self._start = time.perf_counter()
+
+    def on_train_batch_end(
+        self, trainer: L.Trainer, module: L.LightningModule, out: Any, batch: Any, idx: int
+    ) -> None:
+        self.seconds += time.perf_counter() - self._start
+        self.images += int(batch["images"].shape[0])
+
+    @property
+    def rate(self) -> float:
+        return self.images / self.seconds if self.seconds > 0 else float("nan")
+
+
+def _logger(
+    settings: Settings, workdir: Path, run_name: str, tags: Mapping[str, Any], params: Mapping[str, Any]
+) -> MLFlowLogger | None:
+    """An MLflow logger for this stage; the run id is kept in ``workdir`` so a resumed stage continues it."""
+    if not settings.logger.enabled:
+        return None
+    run_file = workdir / RUN_ID_FILE
+    run_id = run_file.read_text().strip() if run_file.is_file() else None
+    tracking_uri = settings.logger.tracking_uri or default_tracking_uri()
+    logger = MLFlowLogger(
+        experiment_name=settings.logger.experiment_name,
+        tracking_uri=tracking_uri,
+        run_name=run_name,
+        tags={
+            **settings.logger.tags,
+            "kind": "train",
+            "git_sha": git_sha(),
+            **{k: str(v) for k, v in tags.items()},
+        },
+        run_id=run_id,
+    )
+    if run_id is None:
+        run_file.write_text(logger.run_id)
+        log_params(tracking_uri, logger.run_id, params)
+    return logger
+
+
+def _trainer(
+    settings: Settings,
+    workdir: Path,
+    *,
+    max_steps: int,
+    max_epochs: int,
+    logger: MLFlowLogger | None,
+    callbacks: Sequence[Callback],
+    accumulate: int = 1,
+    grad_clip: float | None = None,
+    val_every_steps: int | None = None,
+    validate: bool = True,
+    precision: str | None = None,
+) -> L.Trainer:
+    """Lightning Trainer of one stage: periodic ``last.ckpt`` in ``workdir``, no sanity validation;
+    ``precision`` None = ``train.precision``."""
+    hw = settings.trainer
+    checkpoint = ModelCheckpoint(
+        dirpath=workdir,
+        save_last=True,
+        save_top_k=0,
+        every_n_train_steps=hw.checkpoint_every_n_steps,
+        enable_version_counter=False,
+    )
+    val = {}
+    if not validate:
+        val = {"limit_val_batches": 0}
+    elif val_every_steps is not None:
+        val = {"val_check_interval": val_every_steps * accumulate, "check_val_every_n_epoch": None}
+    return L.Trainer(
+        accelerator=hw.accelerator,
+        devices=hw.devices,
+        precision=settings.train.precision if precision is None else precision,
+        max_steps=max_steps,
+        max_epochs=max_epochs,
+        accumulate_grad_batches=accumulate,
+        gradient_clip_val=grad_clip,
+        logger=logger if logger is not None else False,
+        callbacks=[checkpoint, *([LearningRateMonitor("step")] if logger is not None else []), *callbacks],
+        enable_progress_bar=hw.progress_bar,
+        enable_model_summary=False,
+        log_every_n_steps=hw.log_every_n_steps,
+        num_sanity_val_steps=0,
+        profiler=hw.profiler,
+        default_root_dir=workdir,
+        **val,
+    )
+
+
+def _resume_path(workdir: Path) -> Path | None:
+    path = workdir / LAST_CKPT
+    return path if path.is_file() else None
+
+
+def _clean_checkpoints(workdir: Path) -> None:
+    for ckpt in workdir.glob("*.ckpt"):
+        ckpt.unlink()
+
+
+# --- detector stages -----------------------------------------------------------------------------------
+_STAGE_CLASSES: dict[str, type[BaselineStage]] = {
+    "baseline": BaselineStage,
+    "gaussian": GaussianStage,
+    "evidential": EvidentialStage,
+}
+
+
+def _fit_detector_stage(
+    stage: str,
+    settings: Settings,
+    modality: str,
+    seed: int,
+    workdir: Path,
+    key: str,
+    upstream: Artifact | None,
+    callbacks: Sequence[Callback],
+) -> dict[str, Any]:
+    stage_cfg: DetectorStageConfig = getattr(settings.train, stage)
+    datamodule = StreamDataModule(stream_data(settings, modality, seed, stage_cfg.batch_size))
+    datamodule.setup("fit")
+    L.seed_everything(seed, workers=True, verbose=False)
+    if upstream is None:
+        model = baseline_model(settings.model, resolve_anchors(settings.model, datamodule, seed))
+    elif stage == "gaussian":
+        model = load_stage_model(upstream, gaussian=True)
+    else:
+        model = load_stage_model(upstream, gaussian=True, evidential=True)
+    batches = len(datamodule.train_dataloader())
+    steps_per_epoch = math.ceil(batches / stage_cfg.accumulate)
+    module = _STAGE_CLASSES[stage](
+        model, stage_cfg, steps_per_epoch=steps_per_epoch, conf_thres=settings.model.conf_thres, seed=seed
+    )
+    config = _stage_config(settings, stage, modality, seed)
+    tags = {"seed": seed, "modality": modality, "stage": stage, "artifact_key": key}
+    logger = _logger(settings, workdir, f"{modality}-{stage}-seed{seed}", tags, config)
+    throughput = _Throughput()
+    trainer = _trainer(
+        settings,
+        workdir,
+        max_steps=module.total_steps,
+        max_epochs=-1,
+        logger=logger,
+        callbacks=[throughput, *callbacks],
+        accumulate=stage_cfg.accumulate,
+        grad_clip=stage_cfg.grad_clip,
+        val_every_steps=stage_cfg.val_every_steps,
+        validate=stage_cfg.validate,
+    )
+    started = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule, ckpt_path=_resume_path(workdir), weights_only=True)
+    seconds = time.perf_counter() - started
+    if stage_cfg.validate and module.last_val_step != trainer.global_step:
+        trainer.validate(module, datamodule=datamodule, verbose=False)
+    torch.save(module.ema.module.state_dict(), workdir / WEIGHTS_FILE)
+    _clean_checkpoints(workdir)
+    return {
+        "model": module.ema.module.config,
+        "weights": WEIGHTS_FILE,
+        "global_step": int(trainer.global_step),
+        "total_steps": int(module.total_steps),
+        "steps_per_epoch": steps_per_epoch,
+        "val_ap50": module.last_val_ap50,
+        "train_images_per_s": throughput.rate,
+        "train_seconds": seconds,
+        "mlflow_run_id": None if logger is None else logger.run_id,
+    }
+
+
+def train_stream(
+    cfg: DictConfig | Mapping[str, Any],
+    modality: str,
+    seed: int,
+    store: ArtifactStore,
+    *,
+    callbacks: Sequence[Callback] = (),
+) -> dict[str, Artifact]:
+    """Train (or reuse) ``modality``'s baseline → gaussian → evidential artifacts for ``seed``.
+
+    Returns ``{stage: Artifact}`` in stage order. ``callbacks`` are added to every stage's Trainer.
+    """
+    settings = parse_settings(cfg)
+    out: dict[str, Artifact] = {}
+    upstream: Artifact | None = None
+    for stage in STREAM_STAGES:
+        config = _stage_config(settings, stage, modality, seed)
+        up = {} if upstream is None else {upstream.stage: upstream.key}
+        key = artifact_key(stage, config, up)
+
+        def build(
+            workdir: Path, stage: str = stage, key: str = key, parent: Artifact | None = upstream
+        ) -> dict:
+            return _fit_detector_stage(stage, settings, modality, seed, workdir, key, parent, callbacks)
+
+        artifact, _ = store.get_or_build(stage, config, build, upstream=up)
+        out[stage] = artifact
+        upstream = artifact
+    return out
+
+
+# --- gate ----------------------------------------------------------------------------------------------
+def _fit_gate(
+    settings: Settings,
+    seed: int,
+    records: Mapping[str, Artifact],
+    encoding: str,
+    workdir: Path,
+    key: str,
+    callbacks: Sequence[Callback],
+) -> dict[str, Any]:
+    gate_cfg = settings.train.gate
+    paired = pair_records({RGB: read_records(records[RGB].path), IR: read_records(records[IR].path)})
+    data = TensorDataset(*gate_inputs(paired, encoding))
+    L.seed_everything(seed, workers=True, verbose=False)
+    module = GateStage(gate_cfg)
+    initial = float(gate_bce(module.gate, *data.tensors).detach())
+    tags = {"seed": seed, "stage": "gate", "encoding": encoding, "artifact_key": key}
+    config = {"train": dataclasses.asdict(gate_cfg), "seed": seed, "encoding": encoding}
+    logger = _logger(settings, workdir, f"gate-{encoding}-seed{seed}", tags, config)
+    trainer = _trainer(
+        settings,
+        workdir,
+        max_steps=-1,
+        max_epochs=gate_cfg.epochs,
+        logger=logger,
+        callbacks=callbacks,
+        validate=False,
+        precision="32-true",  # a 97-parameter MLP: no reason for reduced precision
+    )
+    trainer.fit(
+        module,
+        train_dataloaders=gate_loader(data, gate_cfg, seed),
+        ckpt_path=_resume_path(workdir),
+        weights_only=True,
+    )
+    final = float(gate_bce(module.gate, *data.tensors).detach())
+    torch.save(module.gate.state_dict(), workdir / WEIGHTS_FILE)
+    _clean_checkpoints(workdir)
+    return {
+        "gate": {"num_classes": 2, "hidden": gate_cfg.hidden},
+        "weights": WEIGHTS_FILE,
+        "frames": paired.num_frames,
+        "bce_initial": initial,
+        "bce_final": final,
+        "mlflow_run_id": None if logger is None else logger.run_id,
+    }
+
+
+def train_gate(
+    cfg: DictConfig | Mapping[str, Any],
+    seed: int,
+    records: Mapping[str, Artifact],
+    store: ArtifactStore,
+    *,
+    encoding: str = "vacuous",
+    callbacks: Sequence[Callback] = (),
+) -> Artifact:
+    """Train (or reuse) the gate on the train-split record artifacts ``{"visible": ..., "infrared": ...}``,
+    from the streams' beliefs under ``encoding`` (the gate is applied under that encoding only; the
+    encoding is part of the artifact key).
+
+    Payload ``weights.pt`` (GateMLP state_dict; meta ``result.gate`` = its constructor kwargs).
+    """
+    missing = [m for m in (RGB, IR) if m not in records]
+    if missing:
+        raise ConfigError(f"train_gate needs train-split records of {RGB} and {IR}; missing {missing}")
+    for modality in (RGB, IR):
+        meta = records[modality].meta["config"]
+        if meta.get("split") != "train" or meta.get("modality") != modality:
+            raise ConfigError(
+                f"{records[modality].path}: gate records for {modality!r} must be that stream's train split, "
+                f"got modality {meta.get('modality')!r}, split {meta.get('split')!r}"
+            )
+    settings = parse_settings(cfg)
+    if encoding not in ENCODINGS:
+        raise ConfigError(f"unknown opinion encoding {encoding!r} for the gate; expected one of {ENCODINGS}")
+    config = {"train": dataclasses.asdict(settings.train.gate), "seed": seed, "encoding": encoding}
+    up = {f"records_{m}": records[m].key for m in (RGB, IR)}
+    key = artifact_key("gate", config, up)
+    artifact, _ = store.get_or_build(
+        "gate",
+        config,
+        lambda workdir: _fit_gate(settings, seed, records, encoding, workdir, key, callbacks),
+        upstream=up,
+    )
+    return artifact
+
+
+def load_gate(artifact: Artifact) -> GateMLP:
+    """The trained GateMLP of a gate artifact (``weights_only=True``), in eval mode."""
+    gate = GateMLP(**artifact.meta["result"]["gate"])
+    gate.load_state_dict(torch.load(artifact.path / WEIGHTS_FILE, map_location="cpu", weights_only=True))
+    return gate.eval()
