@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_data_fixtures import write_sequence
+from video_factory import write_sequence
 
 import uavfuse.data.attributes as attributes
 from uavfuse.data import (

@@ -8,7 +8,7 @@ import warnings
 import cv2
 import numpy as np
 import pytest
-from test_data_fixtures import (
+from video_factory import (
     IR_SIZE,
     RGB_SIZE,
     default_labels,

@@ -6,7 +6,7 @@ import pickle
 
 import numpy as np
 import pytest
-from test_data_fixtures import IR_SIZE, RGB_SIZE, frame_value, write_sequence, write_video
+from video_factory import IR_SIZE, RGB_SIZE, frame_value, write_sequence, write_video
 
 import uavfuse.data.frame_cache as frame_cache
 from uavfuse.data import AntiUAVDataset, DatasetError, FrameCache

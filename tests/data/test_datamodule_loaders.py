@@ -5,9 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 import torch
-from omegaconf import OmegaConf
-from omegaconf.errors import ConfigAttributeError
-from test_datamodule_fixtures import (
+from datamodule_factory import (
     SIZES,
     SPLIT_LENGTHS,
     check_target_pixels,
@@ -15,6 +13,8 @@ from test_datamodule_fixtures import (
     label_of,
     write_dataset,
 )
+from omegaconf import OmegaConf
+from omegaconf.errors import ConfigAttributeError
 
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.datamodule import SeededSampler, StreamDataConfig, StreamDataModule, as_stream_config

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from test_study_training import SIZES, write_tiny_split
+from split_factory import SIZES, write_tiny_split
 
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.letterbox import scale_boxes_to_original

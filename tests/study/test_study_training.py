@@ -1,22 +1,13 @@
 """Stage driver: one end-to-end smoke run of every stage on the tiny synthetic split (conf/synth/tiny),
-then artifact reuse, key changes and resume after a kill on top of it.
-
-``write_tiny_split`` (used by the inference tests) writes a hand-made split in the Anti-UAV layout
-(extracted-frames variant) with known labels: a bright square drone of varying size on a noisy dark
-background, absent on every fifth frame; IR 64x48 and RGB 80x60 pixels (so the letterbox inverse is
-exercised), both streams at a 64x64 network input.
-"""
+then artifact reuse, key changes, fingerprints and resume after a kill on top of it."""
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from pathlib import Path
 
-import cv2
 import mlflow
-import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_dir
@@ -24,7 +15,7 @@ from lightning.pytorch.callbacks import Callback
 from omegaconf import OmegaConf
 
 from uavfuse.config import register_configs
-from uavfuse.data import AntiUAVDataset, write_attributes_sidecar
+from uavfuse.data import AntiUAVDataset
 from uavfuse.data.fingerprint import dataset_fingerprint
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.data.synth.writer import generate_dataset
@@ -37,42 +28,6 @@ from uavfuse.study.training import WEIGHTS_FILE, load_gate, load_stage_model, tr
 pytestmark = pytest.mark.slow  # trains detector stages
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
-SIZES = {"infrared": (64, 48), "visible": (80, 60)}  # (W, H)
-SPLITS = {"train": {"seq_a": 16, "seq_b": 16}, "val": {"seq_c": 8}, "test": {"seq_d": 8}}
-
-
-def label_of(t: int, size: tuple[int, int], offset: int) -> tuple[bool, list[float]]:
-    width, height = size
-    if t % 5 == 4:
-        return False, []
-    w, h = 5 + (t + offset) % 7, 4 + (2 * t + offset) % 6
-    x = 3 + (7 * t + offset) % (width - w - 6)
-    y = 2 + (5 * t + offset) % (height - h - 4)
-    return True, [float(x), float(y), float(w), float(h)]
-
-
-def write_tiny_split(root: Path) -> Path:
-    """Write the tiny dataset (module docs) with an attribute sidecar for the train sequences."""
-    rng = np.random.default_rng(0)
-    for split, lengths in SPLITS.items():
-        for offset, (name, n) in enumerate(lengths.items()):
-            for modality, size in SIZES.items():
-                folder = root / split / name / modality
-                folder.mkdir(parents=True)
-                labels = [label_of(t, size, offset) for t in range(n)]
-                for t, (exist, rect) in enumerate(labels):
-                    img = rng.integers(0, 60, size=(size[1], size[0], 3), dtype=np.uint8)
-                    if exist:
-                        x, y, w, h = (int(v) for v in rect)
-                        img[y : y + h, x : x + w] = 230
-                    cv2.imwrite(str(folder / f"{t + 1:06d}.jpg"), img)
-                payload = {"exist": [int(e) for e, _ in labels], "gt_rect": [r for _, r in labels]}
-                (folder.parent / f"{modality}.json").write_text(json.dumps(payload))
-    flags = {"TC": 1, "FM": 0, "SV": 1, "LI": 0, "LR": 1, "OV": 0, "OC": 0, "TC_tier": "mid"}
-    write_attributes_sidecar(
-        root / "attributes.csv", {"seq_a": flags, "seq_b": {**flags, "TC": 0, "TC_tier": None}}
-    )
-    return root
 
 
 def smoke_config(root: Path, tmp: Path):
