@@ -200,9 +200,12 @@ def test_run_bench_gives_finite_positive_numbers_for_every_method(bench):
     assert ((shares >= 0) & (shares <= 1)).all()
     assert 0 <= result.fusion_time_share <= 1
     assert result.fusion_time_share == shares[2:].max()  # fused methods only, both modes
-    # two forwards cost about twice one: dual / (IR + RGB) near 1, dual / slowest between 1 and 2-ish
+    # two forwards cost about twice one: dual / (IR + RGB) near 1; both ratios from the run's own times
     assert 0.25 < result.dual_single_ratio < 4
-    assert result.dual_slowest_ratio >= result.dual_single_ratio
+    ms = table["ms_latency"]
+    dual = ms.drop(["ir", "rgb"]).mean()
+    assert result.dual_single_ratio == pytest.approx(dual / (ms["ir"] + ms["rgb"]))
+    assert result.dual_slowest_ratio == pytest.approx(dual / max(ms["ir"], ms["rgb"]))
     np.testing.assert_allclose(table["fps_latency"], 1e3 / table["ms_latency"])
     assert len(result.stages) == len(METHODS) * len(MODES) * len(STAGES)
     assert (result.stages["ms_per_frame"] >= 0).all()
