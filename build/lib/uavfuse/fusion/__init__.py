@@ -1,4 +1,0 @@
-"""The method table of the study (DESIGN.md §3): opinions per encoding, the fusion operators, dynamic
-modality selection, the output gate's signal and the ranking score — one implementation, used by the
-evaluation on records and by the bench on live detections. Imports ``evidential`` and ``records``.
-"""
