@@ -389,6 +389,7 @@ def fetch_csvs(
     def one(run_id: str, root: str, dst: str) -> tuple[str, pd.DataFrame | None]:
         local = _local_artifact(root, path)
         if local is None:
+            os.makedirs(dst, exist_ok=True)
             try:
                 local = client.download_artifacts(run_id, path, dst)
             except (MlflowException, OSError):
@@ -410,8 +411,6 @@ def fetch_csvs(
         jobs = [
             (r, u, os.path.join(tmp, r)) for r, u in zip(runs["run_id"], runs["artifact_uri"], strict=True)
         ]
-        for _, _, dst in jobs:
-            os.makedirs(dst, exist_ok=True)
         with ThreadPoolExecutor(max_workers=min(_DOWNLOAD_WORKERS, len(jobs))) as pool:
             results = list(pool.map(lambda job: one(*job), jobs))
     return {run_id: frame for run_id, frame in results if frame is not None}

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import functools
 import hashlib
 import json
 import math
@@ -68,8 +69,9 @@ class Artifact:
     key: str
     path: Path
 
-    @property
+    @functools.cached_property
     def meta(self) -> dict[str, Any]:
+        """``meta.json``, read once (a finished artifact never changes)."""
         return json.loads((self.path / META_FILE).read_text())
 
 

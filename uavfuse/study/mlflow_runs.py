@@ -16,6 +16,7 @@ Schema of evaluation runs (the report's contract): tags ``kind=eval``, ``seed``,
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import subprocess
@@ -38,6 +39,7 @@ from uavfuse.report import figures as report_figures
 from uavfuse.study.artifacts import Artifact
 
 REQUESTED_AT = "requested_at"
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
 _BATCH = 100
 
 
@@ -46,10 +48,14 @@ def default_tracking_uri(root: str | Path | None = None) -> str:
     return f"sqlite:///{(Path(root) if root else Path.cwd()).resolve() / 'mlflow.db'}"
 
 
-def git_sha(cwd: str | Path | None = None) -> str:
-    """The checkout's commit (``unknown`` outside a git checkout)."""
+@functools.cache
+def git_sha() -> str:
+    """The commit of the checkout this package runs from (``unknown`` outside a git checkout), looked up
+    once per process and whatever the working directory."""
     try:
-        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=cwd, capture_output=True, text=True)
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=PACKAGE_DIR, capture_output=True, text=True
+        )
     except OSError:
         return "unknown"
     return out.stdout.strip() if out.returncode == 0 else "unknown"
