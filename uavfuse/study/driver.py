@@ -16,6 +16,7 @@ train the (seed, modality) streams side by side, the CPU's cores split between t
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -90,9 +91,9 @@ def run_study(cfg: DictConfig, store: ArtifactStore, tracking: Tracking) -> Trac
     build_streams(cfg, store)
     for seed in cfg.seeds:
         seed_artifacts = train_seed(cfg, int(seed), store, gate_encodings=gate_encodings(ev))
-        splits = paired_splits(seed_artifacts)
+        load_splits = functools.cache(functools.partial(paired_splits, seed_artifacts))  # read if needed
         for job in (j for j in jobs if j.seed == seed):
-            run_evaluation(cfg, job, seed_artifacts, tracking, splits)
+            run_evaluation(cfg, job, seed_artifacts, tracking, load_splits)
     return tracking
 
 

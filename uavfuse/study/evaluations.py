@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,6 +25,7 @@ from uavfuse.evaluation.job import CALIBRATION_SPLIT, check_acc_variant, check_t
 from uavfuse.evaluation.version import code_version
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import METHODS
+from uavfuse.records.paired import PairedFrames
 from uavfuse.report.collect import CELL
 from uavfuse.study.mlflow_runs import (
     Tracking,
@@ -130,12 +131,17 @@ def dataset_kind(cfg: DictConfig) -> str:
 
 
 def run_evaluation(
-    cfg: DictConfig, job: EvalJob, seed_artifacts: SeedArtifacts, tracking: Tracking, splits=None
+    cfg: DictConfig,
+    job: EvalJob,
+    seed_artifacts: SeedArtifacts,
+    tracking: Tracking,
+    load_splits: Callable[[], Mapping[str, PairedFrames]] | None = None,
 ) -> str | None:
     """Evaluate one job and log it as a child run. Its identity covers the experiment, the seed, the
     full evaluation settings (:func:`eval_settings`), the input artifact keys and the evaluation
     code's version; an identity with a FINISHED run is not evaluated again (returns None), and that
-    run is marked as requested now, so the report takes it as its cell's latest."""
+    run is marked as requested now, so the report takes it as its cell's latest. ``load_splits``
+    gives the paired records (default: read them), called only when the job is evaluated."""
     ev = eval_config(cfg)
     settings = eval_settings(job, ev)
     inputs = seed_artifacts.input_keys(SPLITS, job.encoding, job.method)
@@ -146,7 +152,7 @@ def run_evaluation(
         mark_requested(tracking.uri, existing)
         log.info("evaluation %s exists (run %s), skipped", job, existing)
         return None
-    splits = splits if splits is not None else paired_splits(seed_artifacts)
+    splits = load_splits() if load_splits is not None else paired_splits(seed_artifacts)
     gate = load_gate(seed_artifacts.gate(job.encoding)) if job.method == "gated" else None
     evaluation = evaluate_method(
         splits,
