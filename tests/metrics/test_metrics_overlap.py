@@ -35,3 +35,9 @@ def test_symmetric_and_bounded(a, b):
     ab = overlap_coefficient(a, b, bins=7)
     assert 0.0 <= ab <= 1.0 + 1e-12
     assert ab == pytest.approx(overlap_coefficient(b, a, bins=7), abs=1e-15)
+
+
+def test_a_range_too_narrow_for_numpy_bins_still_bins():
+    """np.histogram cannot make 7 finite bins on [0, 5e-324]; the direct binning can (hypothesis found it)."""
+    assert overlap_coefficient(np.zeros(20), np.full(9, 5e-324), bins=7) == 0.0
+    assert overlap_coefficient(np.full(3, 5e-324), np.full(2, 5e-324), bins=7) == 1.0

@@ -1,8 +1,10 @@
 """Histogram overlap coefficient (OVL) of two samples: 1 = identical distributions, 0 = disjoint.
 
 Both samples are binned on the same ``bins`` equal-width bins spanning the pooled range
-[min(a ∪ b), max(a ∪ b)] (np.histogram, last bin closed); each histogram is normalised to sum 1 and
-OVL = Σ_bins min(p_a, p_b). Default 50 bins (the study does not state its count; pass ``bins`` to
+[min(a ∪ b), max(a ∪ b)] (as np.histogram: half-open bins, the last one closed); each histogram is
+normalised to sum 1 and OVL = Σ_bins min(p_a, p_b). The bin of v is ⌊(v − min) / (max − min) · bins⌋,
+computed directly (np.histogram refuses a range too narrow for finite-sized bins, e.g. [0, 5e-324]);
+a zero-width range is one bin. Default 50 bins (the study does not state its count; pass ``bins`` to
 match a figure). The study applies it to log σ̂²: pass the transformed values.
 """
 
@@ -22,7 +24,13 @@ def overlap_coefficient(a, b, *, bins: int = 50) -> float:
     if x.size == 0 or y.size == 0:
         return float("nan")
     lo = min(x.min(), y.min())
-    hi = max(x.max(), y.max())
-    hx, _ = np.histogram(x, bins=bins, range=(lo, hi))
-    hy, _ = np.histogram(y, bins=bins, range=(lo, hi))
+    width = max(x.max(), y.max()) - lo
+    hx, hy = (_histogram(v, lo, width, bins) for v in (x, y))
     return float(np.minimum(hx / x.size, hy / y.size).sum())
+
+
+def _histogram(values: np.ndarray, lo: float, width: float, bins: int) -> np.ndarray:
+    if width == 0:
+        return np.bincount(np.zeros(values.size, dtype=np.int64), minlength=bins)
+    index = np.floor((values - lo) / width * bins).astype(np.int64)
+    return np.bincount(np.clip(index, 0, bins - 1), minlength=bins)
