@@ -10,9 +10,8 @@ defaults:
 study: paper
 seeds: [0, 1, 2]
 dataset:
-  generate: false         # real data only: a missing data.root is an error
+  generate: false         # real data only: pass data.root=<Anti-UAV RGB-T root>; a missing one is an error
 data:
-  root: ???               # required: data.root=<Anti-UAV RGB-T root>
   num_workers: 16
 eval:
   lambdas: [0.25, 0.5, 1.0, 2.0, 4.0]

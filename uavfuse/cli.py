@@ -11,7 +11,9 @@ its result. They import that code when they run, so ``uavfuse --help`` stays fas
 
 from __future__ import annotations
 
+import functools
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -147,6 +149,29 @@ def bench(cfg: DictConfig) -> None:
     print("an identical bench run exists: nothing timed" if result is None else result.table.to_string())
 
 
+def _reporting_errors(task: Callable[[DictConfig], None]) -> Callable[[DictConfig], None]:
+    """``task`` whose ``UavfuseError`` (bad data or config: the message names the file or key) ends the
+    command with that one line on stderr and exit status 1, not a traceback. Under ``-m`` the error is
+    raised as is, so Hydra records the job as failed."""
+
+    @functools.wraps(task)
+    def run_task(cfg: DictConfig) -> None:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        from uavfuse.errors import UavfuseError
+
+        try:
+            task(cfg)
+        except UavfuseError as err:
+            if HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN:
+                raise
+            print(f"uavfuse: error: {err}", file=sys.stderr)
+            raise SystemExit(1) from None
+
+    return run_task
+
+
 def main() -> None:
     """Entry point of the ``uavfuse`` console script (reads and rewrites ``sys.argv``)."""
     args = sys.argv[1:]
@@ -164,12 +189,11 @@ def main() -> None:
     import hydra
 
     from uavfuse.config import register_configs
-
-    register_configs()
     from uavfuse.stages.common import quiet_lightning
 
+    register_configs()
     quiet_lightning()
-    task = globals()[command.target]
+    task = _reporting_errors(globals()[command.target])
     sys.argv = [sys.argv[0], *args[len(command.words) :]]
     hydra.main(config_path=str(CONF_DIR), config_name=command.config_name, version_base="1.3")(task)()
 

@@ -5,7 +5,11 @@ study: debug
 seeds: [0]
 stream_workers: 1
 train:
-  baseline: {epochs: null, max_steps: 4, validate: false}
+  baseline:
+    epochs: null
+    max_steps: 4
+    validate: false
+    optim: {warmup_epochs: 0.0, warmup_min_steps: 1}   # the warm-up must fit the 4-step budget
   gaussian: {head_epochs: null, head_max_steps: 2, epochs: null, max_steps: 2, validate: false}
   evidential: {epochs: null, max_steps: 2, validate: false}
   gate: {epochs: 1}

@@ -88,3 +88,14 @@ def test_command_table_matches_the_longest_prefix(monkeypatch):
     assert cli.find_command(["report", "study=x"]).target == "report"
     assert (CONF / f"{cli.find_command(['data', 'synth']).config_name}.yaml").is_file()
     assert cli.CONF_DIR == CONF
+
+
+def test_bad_input_ends_with_one_line_naming_the_key(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("UAVFUSE_ROOT", str(tmp_path))
+    with pytest.raises(SystemExit) as exit_:
+        run_cli(monkeypatch, "run", "experiment=paper", f"data.root={tmp_path / 'nowhere'}")
+    assert exit_.value.code == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"uavfuse: error: data.root={tmp_path / 'nowhere'}: no usable train split")
+    assert "Traceback" not in "\n".join(err)

@@ -78,7 +78,8 @@ def ensure_dataset(cfg: DictConfig) -> Path:
         try:
             AntiUAVDataset(root, split)
         except DatasetError as err:
-            raise DatasetError(f"data.root={root}: no usable {split} split ({err})") from err
+            hint = "" if cfg.dataset.generate else "; pass data.root=<the Anti-UAV RGB-T root>"
+            raise DatasetError(f"data.root={root}: no usable {split} split ({err}){hint}") from err
     return root
 
 

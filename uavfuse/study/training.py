@@ -48,7 +48,7 @@ from torch.utils.data import TensorDataset
 from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig
 from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
 from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
-from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict
+from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict, resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import ENCODINGS, GateMLP
 from uavfuse.fusion.methods import gate_inputs
@@ -259,8 +259,14 @@ def _trainer(
     validate: bool = True,
     precision: str | None = None,
 ) -> L.Trainer:
-    """Lightning Trainer of one stage: periodic ``last.ckpt`` in ``workdir``, no sanity validation;
+    """Lightning Trainer of one stage (a ConfigError, not Lightning's traceback, when ``trainer.accelerator``
+    asks for a GPU that is not there): periodic ``last.ckpt`` in ``workdir``, no sanity validation;
     ``precision`` None = ``train.precision``."""
+    if settings.trainer.accelerator != "auto":
+        try:
+            resolve_device(settings.trainer.accelerator)
+        except ConfigError as err:
+            raise ConfigError(f"trainer.accelerator={settings.trainer.accelerator}: {err}") from err
     hw = settings.trainer
     checkpoint = ModelCheckpoint(
         dirpath=workdir,
