@@ -10,5 +10,5 @@ target: {size_px: [30.0, 250.0], min_size_px: 4.0}
 motion: {waypoint_gap: [15, 50]}
 attributes:
   {tc: 0.6, fm: 0.38, li: 0.37, sv: 0.3, lr: 0.2, tc_contrast: {easy: 0.5, mid: 0.25, hard: 0.1}}
-presence: {ov_share: 0.35, oc_share: 0.1}
+presence: {shared: 0.75, ov_share: 0.35, oc_share: 0.1}
 scene: {bird_size_px: [4.0, 12.0]}

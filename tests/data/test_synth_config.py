@@ -32,6 +32,7 @@ def test_presets_are_valid_and_named(name):
 
 def test_geometry_without_room_for_out_of_view_events_is_refused():
     cfg = SynthConfig()
+    cfg.visible.hfov_deg = 40.0
     cfg.infrared.offset_deg = [0.0, 0.0]
     cfg.infrared.hfov_deg = 30.0  # narrower and shorter than the visible view: nothing beyond its edges
     cfg.infrared.height = 160

@@ -44,7 +44,7 @@ def test_rig_aims_horizon_and_offsets_cameras():
     cams = sample_rig(cfg, np.random.default_rng(0))
     vis, ir = cams["visible"], cams["infrared"]
     assert vis.to_px(np.array([0.0, 0.0]))[1] == pytest.approx(0.9 * cfg.visible.height)
-    assert vis.f == pytest.approx(192 / math.tan(math.radians(20)))
+    assert vis.f == pytest.approx(192 / math.tan(math.radians(13.5)))
     assert ir.f == pytest.approx(160 / math.tan(math.radians(17)))
     assert ir.u0 - vis.u0 == pytest.approx(math.tan(math.radians(0.5)))
     assert ir.v0 - vis.v0 == pytest.approx(math.tan(math.radians(1.5)))

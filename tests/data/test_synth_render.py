@@ -100,8 +100,9 @@ def test_thermal_crossover_tiers_scale_ir_target_contrast_only():
 
 
 def test_low_resolution_shrinks_the_target():
-    normal = render(cfg_with(), 1)
-    small = render(cfg_with(attributes={"lr": 1.0}), 1)
+    big = {"size_px": [30.0, 48.0]}  # LR halves the span where the 6-px floor does not bind
+    normal = render(cfg_with(target=big), 1)
+    small = render(cfg_with(target=big, attributes={"lr": 1.0}), 1)
     assert small.attributes["LR"] and not normal.attributes["LR"]
     for m in ("visible", "infrared"):
         np.testing.assert_allclose(small.labels[m].span, 0.5 * normal.labels[m].span)

@@ -24,7 +24,7 @@ from typing import Any
 
 from uavfuse.errors import ConfigError
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 """Bumped whenever the generator's output for a given config changes; part of ``config_hash``."""
 
 MODALITY_NAMES = ("infrared", "visible")
@@ -40,9 +40,9 @@ def _pair(lo: float, hi: float):
 class SplitSizes:
     """Number of sequences per split."""
 
-    train: int = 30
-    val: int = 8
-    test: int = 8
+    train: int = 40
+    val: int = 12
+    test: int = 30
 
 
 @dataclass
@@ -64,7 +64,9 @@ class CameraConfig:
 
 
 def _visible_camera() -> CameraConfig:
-    return CameraConfig()
+    # 27° across 384 px: 1.5x the thermal camera's angular resolution (the paper preset's rig has
+    # 2.4x), so the drone covers about as many pixels in both streams at native size
+    return CameraConfig(hfov_deg=27.0)
 
 
 def _infrared_camera() -> CameraConfig:
@@ -83,7 +85,7 @@ def _infrared_camera() -> CameraConfig:
 class TargetConfig:
     """The drone sprite: body, 4 or 6 arms with motors, and translucent rotor discs."""
 
-    size_px: list[float] = _pair(10.0, 32.0)  # rotor-tip-to-tip span in visible px, log-uniform
+    size_px: list[float] = _pair(15.0, 48.0)  # rotor-tip-to-tip span in visible px, log-uniform
     min_size_px: float = 6.0  # the whole size track is scaled up so no camera renders it smaller
     squash: list[float] = _pair(0.4, 0.7)  # vertical foreshortening of the rotor plane
     hexa_share: float = 0.2  # share of six-armed drones
@@ -128,9 +130,9 @@ class PresenceConfig:
 
     visible: float = 0.94
     infrared: float = 0.99
-    shared: float = 0.75
+    shared: float = 1.0  # the CPU demo's visible view lies inside the thermal one: no thermal-only absence
     ov_share: float = 0.3
-    oc_share: float = 0.15
+    oc_share: float = 0.2
     length_jitter: float = 0.5
     oc_cloud_share: float = 0.4  # occluder is a cloud bank (else a tower)
     min_visible_frac: float = 0.5  # exist = 1 iff this share of the sprite's coverage is visible
@@ -150,7 +152,7 @@ class AttributeConfig:
     fm: float = 0.3
     sv: float = 0.3
     li: float = 0.2
-    lr: float = 0.15
+    lr: float = 0.2
     tc_tier_weights: list[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])  # easy, mid, hard
     # target contrast factor per TC tier; the CPU demo keeps a learnable floor (the paper preset uses
     # 0.5 / 0.25 / 0.1)
@@ -202,7 +204,7 @@ class SynthConfig:
     name: str = "default"
     seed: int = 0
     splits: SplitSizes = field(default_factory=SplitSizes)
-    n_frames: list[int] = _pair(40, 60)
+    n_frames: list[int] = _pair(30, 50)
     fps: float = 25.0
     visible: CameraConfig = field(default_factory=_visible_camera)
     infrared: CameraConfig = field(default_factory=_infrared_camera)

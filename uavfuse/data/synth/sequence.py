@@ -6,6 +6,11 @@ renderer. The plan draws every per-sequence decision first, in a fixed order and
 used, so switching one condition (say LI) in the config leaves everything else about the sequence
 identical, and labels are identical whether or not frames are rendered.
 
+Stratified conditions: the uniforms that decide TC, LI, LR, FM, SV and the absence event are
+stratified over each split (:func:`stratified_uniform`), so a split of ``N`` sequences carries
+``floor(share * N)`` or ``ceil(share * N)`` of each, not a binomial count: a 30-sequence test split
+with a 20 % share has 6 such sequences, never 2. Each uniform stays U(0, 1) per sequence.
+
 Event budgets (``config.PresenceConfig``): with ``a_m = 1 - presence.<m>``, ``both = shared *
 min(a_vis, a_ir)`` goes to occlusions and ``a_m - both`` to out-of-view events of camera ``m``.
 A sequence has an OV event with probability ``ov_share``, else an OC event with probability
@@ -89,6 +94,21 @@ def _stochastic_round(x: float, u: float) -> int:
     return int(math.floor(x + u))
 
 
+STRATIFIED = ("tc", "li", "lr", "fm", "sv", "absence")
+"""The per-sequence decisions whose uniforms are stratified over a split (module docs)."""
+
+
+def stratified_uniform(cfg: SynthConfig, split: str, index: int, decision: str, u: float) -> float:
+    """``(perm[index mod N] + u) / N``: the uniform of ``decision`` for sequence ``index``, where ``N`` is
+    the split's size and ``perm`` a permutation of ``0..N-1`` drawn per (seed, split, decision, block of
+    ``N`` indices). Over a block, ``#{i: result_i < share}`` is ``floor(share * N)`` or ``ceil(...)``."""
+    size = max(int(getattr(cfg.splits, split)), 1)
+    block, position = divmod(index, size)
+    entropy = [cfg.seed, 100 + SPLIT_CODES[split], STRATIFIED.index(decision), block]
+    perm = np.random.Generator(np.random.PCG64(np.random.SeedSequence(entropy))).permutation(size)
+    return float((perm[position] + u) / size)
+
+
 def plan_sequence(cfg: SynthConfig, split: str, index: int) -> SequencePlan:
     """Draw the plan of sequence ``index`` of ``split`` (deterministic in ``cfg.seed``)."""
     if split not in SPLIT_CODES:
@@ -99,6 +119,10 @@ def plan_sequence(cfg: SynthConfig, split: str, index: int) -> SequencePlan:
     n = int(rng.integers(cfg.n_frames[0], cfg.n_frames[1] + 1))
     cams = sample_rig(cfg, rng)
     (u_tc, u_tier, u_li, u_lr, u_fm, u_sv, u_abs, u_ovm, u_kind, u_len, u_round) = rng.random(11)
+    u_tc, u_li, u_lr, u_fm, u_sv, u_abs = (
+        stratified_uniform(cfg, split, index, decision, u)
+        for decision, u in zip(STRATIFIED, (u_tc, u_li, u_lr, u_fm, u_sv, u_abs), strict=True)
+    )
     li_gain, li_noise = rng.uniform(*a.li_gain), rng.uniform(*a.li_noise_std)
     n_bursts = int(rng.integers(m.fm_bursts[0], m.fm_bursts[1] + 1))
     burst_frames = rng.integers(m.fm_burst_frames[0], m.fm_burst_frames[1] + 1, size=m.fm_bursts[1])
