@@ -11,6 +11,8 @@ from omegaconf import OmegaConf
 
 from uavfuse.config import StudyConfig, TrainerConfig, register_configs
 from uavfuse.data.datamodule import StreamDataConfig, as_stream_config
+from uavfuse.errors import ConfigError
+from uavfuse.study.streams import stream_cfg
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 GROUPS = ("data", "model", "train", "train.baseline", "trainer", "logger", "eval", "dataset", "dataset.synth",
@@ -73,3 +75,20 @@ def test_group_files_state_only_deltas(group):
         for key, value in _leaves(raw):
             default = OmegaConf.select(OmegaConf.create(base), key)
             assert value != default, f"{path.name}: {key} = {value!r} restates the default"
+
+
+def test_stream_overrides_change_one_stream_only():
+    cfg = compose_study(
+        ["experiment=smoke", "+stream_overrides.visible.train.baseline.max_steps=7", "data.train_crop=32"]
+    )
+    visible, infrared = stream_cfg(cfg, "visible"), stream_cfg(cfg, "infrared")
+    assert visible.train.baseline.max_steps == 7
+    assert infrared.train.baseline.max_steps == cfg.train.baseline.max_steps != 7
+    assert visible.data.train_crop == infrared.data.train_crop == 32
+    assert visible.data.img_size == list(cfg.img_size.visible)
+
+
+def test_a_stream_override_outside_data_model_train_is_refused():
+    cfg = compose_study(["experiment=smoke", "+stream_overrides.infrared.seeds=[3]"])
+    with pytest.raises(ConfigError, match=r"stream_overrides\.infrared: \['seeds'\]"):
+        stream_cfg(cfg, "infrared")

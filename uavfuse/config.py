@@ -7,7 +7,8 @@ files only select a group option (``model=tiny``, ``train=demo``, …) or overri
 of code built from a plain mapping (``StreamDataModule(dict(root=...))``, ``parse_settings``) are these
 same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.datamodule.StreamDataConfig`), ``model``,
 ``train``, ``trainer``, ``logger``, ``eval``, ``dataset`` (with ``synth``), ``bench``, ``report``,
-``paths``; root keys ``study``, ``seeds``, ``modalities``, ``stream_workers``, ``img_size``, ``phase``.
+``paths``; root keys ``study``, ``seeds``, ``modalities``, ``stream_workers``, ``img_size``,
+``stream_overrides``, ``phase``.
 """
 
 from __future__ import annotations
@@ -156,13 +157,16 @@ class StudyConfig:
     """The root config (module docs). ``study``: the MLflow experiment and ``reports/<study>/`` folder;
     ``stream_workers``: processes training (seed, modality) streams side by side, the cores split
     between them; ``img_size``: network input [H, W] per modality (null = the study's IR 512×640, RGB
-    640×640); ``phase``: all | train | eval (a sweep's two phases; eval jobs never train)."""
+    640×640); ``stream_overrides``: per modality, ``data`` / ``model`` / ``train`` values that differ from
+    the shared ones for that stream only; ``phase``: all | train | eval (a sweep's two phases; eval jobs
+    never train)."""
 
     study: str = "default"
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     modalities: list[str] = field(default_factory=lambda: ["infrared", "visible"])
     stream_workers: int = 1
     img_size: dict[str, Any] = field(default_factory=lambda: {"infrared": None, "visible": None})
+    stream_overrides: dict[str, Any] = field(default_factory=dict)
     phase: str = "all"
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     data: StreamDataConfig = field(default_factory=_study_data)

@@ -15,6 +15,7 @@ from uavfuse.data.augment import (
     hsv_jitter,
     random_affine,
     random_crop,
+    texture_map,
     transform_boxes,
 )
 
@@ -74,7 +75,7 @@ def test_affine_matrix_ranges_and_identity():
         assert abs(tx) <= 6.0 and abs(ty) <= 4.0
     np.testing.assert_array_equal(affine_matrix((40, 60), 0.0, 0.0, rng), [[1, 0, 0], [0, 1, 0]])
     img = white_box_image(40, 60, (5, 6, 20, 30))
-    out, boxes = random_affine(img, np.array([[5, 6, 20, 30]]), translate=0, scale=0, rng=rng)
+    out, boxes, _ = random_affine(img, np.array([[5, 6, 20, 30]]), translate=0, scale=0, rng=rng)
     np.testing.assert_array_equal(out, img)
     np.testing.assert_array_equal(boxes, [[5, 6, 20, 30]])
 
@@ -86,7 +87,7 @@ def test_random_affine_moves_box_with_image(seed):
     x1, y1 = rng.integers(0, 40), rng.integers(0, 30)
     box = (int(x1), int(y1), int(x1 + rng.integers(4, 24)), int(y1 + rng.integers(4, 18)))
     img = white_box_image(height, width, box)
-    out, boxes = random_affine(img, np.array([box], dtype=float), translate=0.2, scale=0.5, rng=rng)
+    out, boxes, _ = random_affine(img, np.array([box], dtype=float), translate=0.2, scale=0.5, rng=rng)
     assert out.shape == img.shape and out.dtype == np.uint8
     checked = assert_white_matches_box(out, boxes[0])
     assert checked > 0 or len(clip_and_filter(boxes, out.shape[:2])) == 0
@@ -209,3 +210,35 @@ def test_augment_train_boxes_enclose_target(seed):
     again, boxes_again = augment_train(img, np.array([box], float), params, np.random.default_rng(seed))
     np.testing.assert_array_equal(again, out)
     np.testing.assert_array_equal(boxes_again, boxes)
+
+
+def test_texture_map_is_zero_on_flat_regions_and_peaks_at_edges():
+    img = np.full((40, 60, 3), 90, np.uint8)
+    assert not texture_map(img).any()
+    img[:, 30:] = 200  # one vertical edge at x = 30
+    tex = texture_map(img)
+    assert tex.shape == (40, 60) and tex.dtype == np.float32
+    assert tex[20, 29] > 0 and tex[20, 5] == 0 and tex[20, 55] == 0
+
+
+def test_texture_centred_crop_lands_on_the_texture_clipped_to_the_image():
+    texture = np.zeros((50, 80), np.float32)
+    texture[10, 70] = 1.0
+    y0, x0 = crop_origin((50, 80), (16, 16), None, np.random.default_rng(0), texture)
+    assert (y0, x0) == (2, 62)  # centred at (10, 70)
+    texture[10, 70], texture[49, 79] = 0.0, 1.0
+    assert crop_origin((50, 80), (16, 16), None, np.random.default_rng(0), texture) == (34, 64)
+    assert crop_origin((50, 80), (16, 16), None, np.random.default_rng(0), texture * 0) == crop_origin(
+        (50, 80), (16, 16), None, np.random.default_rng(0)
+    )  # no texture: uniform, same draw as without a map
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_hard_negative_crops_cover_the_textured_patch_not_the_affine_border(seed):
+    img = np.full((96, 160, 3), 120, np.uint8)
+    img[40:48, 100:116] = 30  # a textured "building", inside the frame under any of these affine maps
+    target = np.array([[10.0, 70.0, 16.0, 76.0]])
+    params = AugmentParams(train_crop=32, crop_hard_prob=1.0, scale=0.5, translate=0.2, hsv_s=0, hsv_v=0)
+    out, _ = augment_train(img, target, params, np.random.default_rng(seed))
+    assert out.shape == (32, 32, 3)
+    assert (out < 60).any()  # the dark patch is in the window (the flat frame and border alone are not)

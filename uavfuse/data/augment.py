@@ -12,7 +12,10 @@ affine map of those coordinates, applied identically to the image and to the box
   (``_to_cv2``), which keeps the image and the boxes aligned to sub-pixel accuracy.
 - ``random_crop``: an integer-origin window (exact shift); with probability ``target_prob`` it is
   placed uniformly among the positions that contain the (visible part of the) target, else uniformly
-  anywhere. A frame smaller than the crop is padded right/bottom with 114 first.
+  anywhere. A hard negative (probability ``crop_hard_prob`` per crop, in ``augment_train``) is instead
+  centred on a pixel drawn with probability proportional to the frame's ``texture_map`` (skylines,
+  building windows, cloud edges: where a small-target detector fires falsely), warped with the frame
+  so the affine border adds no texture; it contains the target only by chance. A frame smaller than the crop is padded right/bottom with 114 first.
 - ``hflip``: x ↦ W − x.
 - ``hsv_jitter``: YOLOv5's HSV gains, r = 1 + U(−1, 1)·(h, s, v), applied through OpenCV's 8-bit HSV
   (hue in [0, 180), wrapping; saturation and value clipped to [0, 255]) with lookup tables.
@@ -42,6 +45,7 @@ __all__ = [
     "hsv_jitter",
     "random_affine",
     "random_crop",
+    "texture_map",
     "transform_boxes",
     "warp_affine",
 ]
@@ -71,6 +75,9 @@ class AugmentParams:
     """Side of square random training crops of the letterboxed frame (CPU recipe: 96); None = full frames."""
     crop_target_prob: float = 0.8
     """Probability that a training crop is placed to contain the target (else anywhere)."""
+    crop_hard_prob: float = 0.0
+    """Share of all training crops that are hard negatives (centred on texture, module docs); the others
+    contain the target with probability ``crop_target_prob``."""
     min_box_side: float = 2.0
     """Drop a target whose clipped box has a side below this many input pixels."""
     min_box_area_frac: float = 0.4
@@ -144,12 +151,15 @@ def random_affine(
     scale: float,
     rng: np.random.Generator,
     border: int = BORDER_VALUE,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Random scale + translation of image and xyxy boxes (boxes unclipped); identity when both are 0."""
+    texture: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Random scale + translation of image and xyxy boxes (boxes unclipped), and of ``texture`` (a float
+    [H, W] map of the image, border 0) when given; identity when both are 0."""
     matrix = affine_matrix(img.shape[:2], translate, scale, rng)
     if translate == 0 and scale == 0:
-        return img, np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
-    return warp_affine(img, matrix, border), transform_boxes(boxes, matrix)
+        return img, np.asarray(boxes, dtype=np.float64).reshape(-1, 4), texture
+    warped = None if texture is None else warp_affine(texture, matrix, border=0)
+    return warp_affine(img, matrix, border), transform_boxes(boxes, matrix), warped
 
 
 def hflip(img: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -184,20 +194,47 @@ def _axis_origin(lo_edge: float, hi_edge: float, extent: int, limit: int, rng: n
     return int(rng.integers(first, last + 1))
 
 
+def texture_map(img: np.ndarray) -> np.ndarray:
+    """float32 [H, W] local texture of an H×W×3 image: |∂x| + |∂y| of the channel mean (forward
+    differences, 0 on the last row / column), box-filtered over 9×9 pixels; 0 on flat regions."""
+    gray = img.astype(np.float32).mean(axis=2)
+    grad = np.zeros_like(gray)
+    grad[:, :-1] += np.abs(np.diff(gray, axis=1))
+    grad[:-1, :] += np.abs(np.diff(gray, axis=0))
+    return cv2.blur(grad, (9, 9))
+
+
+def _weighted_centre(weights: np.ndarray, rng: np.random.Generator) -> tuple[int, int] | None:
+    """(row, col) drawn with probability ∝ ``weights`` (one uniform draw); None (no draw) when all are 0."""
+    cumulative = np.cumsum(weights, dtype=np.float64).ravel()
+    if cumulative[-1] <= 0:
+        return None
+    u = rng.random()
+    index = min(int(np.searchsorted(cumulative, u * cumulative[-1], side="right")), cumulative.size - 1)
+    return divmod(index, weights.shape[1])
+
+
 def crop_origin(
     size_hw: tuple[int, int],
     crop_hw: tuple[int, int],
     target: np.ndarray | None,
     rng: np.random.Generator,
+    texture: np.ndarray | None = None,
 ) -> tuple[int, int]:
     """Top-left (y0, x0) of a crop_hw window in an image of size_hw (each side ≥ the crop's).
 
     ``target`` = one xyxy box inside the image: the window is uniform among the integer positions
-    that contain it; None: uniform among all positions.
+    that contain it; None: centred (as far as the image allows) on a pixel drawn ∝ ``texture``
+    (float [H, W] ≥ 0) when given and not all 0, else uniform among all positions.
     """
     height, width = size_hw
     crop_h, crop_w = crop_hw
     if target is None:
+        centre = None if texture is None else _weighted_centre(texture, rng)
+        if centre is not None:
+            y0 = min(max(centre[0] - crop_h // 2, 0), height - crop_h)
+            x0 = min(max(centre[1] - crop_w // 2, 0), width - crop_w)
+            return int(y0), int(x0)
         return int(rng.integers(0, height - crop_h + 1)), int(rng.integers(0, width - crop_w + 1))
     x1, y1, x2, y2 = (float(v) for v in target)
     y0 = _axis_origin(y1, y2, crop_h, height - crop_h, rng)
@@ -213,11 +250,13 @@ def random_crop(
     target_prob: float,
     rng: np.random.Generator,
     border: int = BORDER_VALUE,
+    texture: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """crop_hw window of ``img`` and the boxes shifted into it (unclipped).
 
     With probability ``target_prob`` (and a box at least partly visible) the window contains the
-    visible part of one box chosen uniformly; otherwise it lies anywhere.
+    visible part of one box chosen uniformly; otherwise it lies anywhere: centred on texture when
+    ``texture`` (float [H, W] of ``img``) is given, see :func:`crop_origin`, else uniformly.
     """
     crop_h, crop_w = crop_hw
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, 4)
@@ -237,7 +276,9 @@ def random_crop(
     visible = visible[(visible[:, 2] > visible[:, 0]) & (visible[:, 3] > visible[:, 1])]
     want_target = rng.random() < target_prob
     target = visible[rng.integers(len(visible))] if want_target and len(visible) else None
-    y0, x0 = crop_origin((height, width), crop_hw, target, rng)
+    if texture is not None and texture.shape != (height, width):
+        texture = np.pad(texture, ((0, height - texture.shape[0]), (0, width - texture.shape[1])))
+    y0, x0 = crop_origin((height, width), crop_hw, target, rng, texture)
     window = np.ascontiguousarray(img[y0 : y0 + crop_h, x0 : x0 + crop_w])
     return window, boxes - np.array([x0, y0, x0, y0], dtype=np.float64)
 
@@ -249,12 +290,22 @@ def augment_train(
 
     img H×W×3 uint8, boxes xyxy [N, 4] in its pixels. Returns (image uint8 [h, w, 3] with h = w =
     ``params.train_crop`` or (H, W), boxes float64 [M, 4] xyxy clipped to it, M ≤ N). All randomness comes
-    from ``rng`` (a fixed number of draws per step, so one seed gives one result).
+    from ``rng``, so one seed gives one result. A hard-negative crop (module docs) warps the frame's
+    ``texture_map`` with the frame.
     """
-    img, boxes = random_affine(img, boxes, translate=params.translate, scale=params.scale, rng=rng)
+    hard = params.train_crop is not None and rng.random() < params.crop_hard_prob
+    img, boxes, texture = random_affine(
+        img,
+        boxes,
+        translate=params.translate,
+        scale=params.scale,
+        rng=rng,
+        texture=texture_map(img) if hard else None,
+    )
     if params.train_crop is not None:
         crop = (params.train_crop, params.train_crop)
-        img, boxes = random_crop(img, boxes, crop, target_prob=params.crop_target_prob, rng=rng)
+        target_prob = 0.0 if hard else params.crop_target_prob
+        img, boxes = random_crop(img, boxes, crop, target_prob=target_prob, rng=rng, texture=texture)
     if rng.random() < params.fliplr:
         img, boxes = hflip(img, boxes)
     img = hsv_jitter(img, (params.hsv_h, params.hsv_s, params.hsv_v), rng)

@@ -135,6 +135,7 @@ class StreamDataConfig(AugmentParams):
             "translate",
             "fliplr",
             "crop_target_prob",
+            "crop_hard_prob",
         ):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"data.{name} must lie in [0, 1], got {getattr(self, name)!r}")

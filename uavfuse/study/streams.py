@@ -30,11 +30,23 @@ from uavfuse.study.training import train_gate, train_stream
 RECORD_SPLITS = ("train", "val", "test")
 
 
+STREAM_OVERRIDE_GROUPS = ("data", "model", "train")
+"""The groups ``stream_overrides.<modality>`` may change (what one stream trains on and how)."""
+
+
 def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
-    """``cfg`` with ``data.img_size`` set to this modality's input size."""
+    """``cfg`` as one stream sees it: ``data.img_size`` set to this modality's input size, then
+    ``stream_overrides.<modality>`` merged on top (e.g. a longer baseline budget for the harder stream);
+    the stages validate the merged groups against their schemas."""
     sized = OmegaConf.to_container(cfg, resolve=True)
     sized["data"]["img_size"] = (cfg.get("img_size") or {}).get(modality)
-    return OmegaConf.create(sized)
+    overrides = sized.get("stream_overrides", {}).get(modality) or {}
+    unknown = sorted(set(overrides) - set(STREAM_OVERRIDE_GROUPS))
+    if unknown:
+        raise ConfigError(
+            f"stream_overrides.{modality}: {unknown} cannot differ per stream (allowed: {STREAM_OVERRIDE_GROUPS})"
+        )
+    return OmegaConf.merge(OmegaConf.create(sized), overrides)
 
 
 @dataclass(frozen=True)
