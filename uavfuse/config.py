@@ -67,7 +67,8 @@ class TrainerConfig:
     """Hardware and bookkeeping (``conf/trainer``); none of it enters an artifact key. ``accelerator``
     cpu | gpu | auto (Lightning's, and the device of inference and the bench); ``checkpoint_every_n_steps``
     the last.ckpt cadence a killed stage resumes from; ``profiler`` Lightning's (None | simple | advanced);
-    ``infer_batch_size`` frames per batch of record inference."""
+    ``infer_batch_size`` frames per batch of record inference; ``progress_bar`` Lightning's bar, shown only
+    in a single interactive process (False: never; each stage prints its plain progress lines anyway)."""
 
     accelerator: str = "cpu"
     devices: int = 1

@@ -50,8 +50,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 from torch.utils.data import DataLoader, Dataset, Sampler
-from tqdm.auto import tqdm
 
+from uavfuse.console import Progress
 from uavfuse.data.augment import AugmentParams, augment_train, clip_and_filter
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.frame_cache import FrameCache
@@ -395,8 +395,11 @@ class StreamDataModule(L.LightningDataModule):
         if cache is not None:
             pending = [dataset[int(s)] for s in np.unique(index.seq)]
             pending = [seq for seq in pending if not cache.is_complete(seq, cfg.modality)]
-            for seq in tqdm(pending, desc=f"frame cache {split}/{cfg.modality}", unit="seq", disable=None):
-                cache.materialise(seq, cfg.modality)
+            if pending:
+                with Progress(cfg.modality, f"frame cache {split}", len(pending), "seq") as progress:
+                    for seq in pending:
+                        cache.materialise(seq, cfg.modality)
+                        progress.advance()
         return index, FrameReader(dataset, cfg.modality, cache)
 
     def _full_frames(self, split: str) -> FullFrameDataset:

@@ -4,7 +4,8 @@
 every ``frame_stride``-th paired frame of every sequence, letterboxed full frames), runs the detector in
 float32 under ``torch.inference_mode`` in batches, reads the selected detection of each frame
 (:func:`uavfuse.detector.detect_frames`; NMS IoU and max_det cannot change the top survivor) and returns
-the records (schema: :mod:`uavfuse.records.schema`, validated when written). A tqdm bar counts frames.
+the records (schema: :mod:`uavfuse.records.schema`, validated when written). Frames are counted on the
+console (:class:`uavfuse.console.Progress`: plain lines with frames/s; a bar in an interactive process).
 """
 
 from __future__ import annotations
@@ -14,8 +15,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import torch
-from tqdm.auto import tqdm
 
+from uavfuse.console import Progress
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import sampled_frames
 from uavfuse.data.stream import iter_split_batches
@@ -44,8 +45,10 @@ def predict_split(
     batch_size: int,
     conf_thres: float,
     device: torch.device,
+    label: str | None = None,
 ) -> pd.DataFrame:
-    """Records (schema of :mod:`uavfuse.records.schema`, not yet validated) of every streamed frame."""
+    """Records (schema of :mod:`uavfuse.records.schema`, not yet validated) of every streamed frame;
+    ``label`` names the stream in the console lines (default: ``modality``)."""
     model = model.to(device, memory_format=torch.channels_last).eval()
     total = sum(int(sampled_frames(seq.num_frames, frame_stride).size) for seq in dataset)
     columns: dict[str, list[np.ndarray]] = {}
@@ -54,8 +57,8 @@ def predict_split(
     def add(name: str, value: Any) -> None:
         columns.setdefault(name, []).append(np.asarray(value))
 
-    bar = tqdm(total=total, desc=f"infer {dataset.split}/{modality}", unit="frame", disable=None)
-    with torch.inference_mode(), bar:
+    progress = Progress(label or modality, f"records {dataset.split}", total, "frames")
+    with torch.inference_mode(), progress:
         for batch in iter_split_batches(
             dataset, modality, img_size=img_size, batch_size=batch_size, frame_stride=frame_stride
         ):
@@ -81,7 +84,7 @@ def predict_split(
             add("sigma2", f64["sigma2"])
             add("var", f64["var_xywh"])
             add("orig_size", meta["orig_size"])
-            bar.update(len(det))
+            progress.advance(len(det))
     cat = {name: np.concatenate(parts) for name, parts in columns.items()}
     gt, box, var, size = cat["gt_box"], cat["box"], cat["var"], cat["orig_size"]
     gt = np.where(cat["gt_exist"][:, None], gt, np.nan)

@@ -256,7 +256,8 @@ def set_frozen_norm_eval(module: nn.Module) -> None:
             mod.eval()
 
 
-# Lines Lightning prints for every training stage: an advertisement and the same device banner each time.
+# Lines Lightning prints for every training stage: an advertisement, the same device banner each time and
+# why fit stopped (the budget was reached: the stage's final line says so).
 LIGHTNING_BANNERS = (
     "💡",
     "GPU available:",
@@ -264,6 +265,7 @@ LIGHTNING_BANNERS = (
     "HPU available:",
     "Using bfloat16",
     "Using 16bit",
+    "`Trainer.fit` stopped:",
 )
 
 
@@ -272,9 +274,14 @@ def _no_banner(record: logging.LogRecord) -> bool:
 
 
 def quiet_lightning() -> None:
-    """Keep the console to one progress bar per stage: drop Lightning's per-stage banners
-    (:data:`LIGHTNING_BANNERS`; its warnings and errors stay) and a deprecation warning raised inside
-    its own pytree helper. Call once per process (the CLI, and each stream-building worker)."""
+    """Keep the console to the stages' own lines (``uavfuse.console``): drop Lightning's per-stage
+    banners (:data:`LIGHTNING_BANNERS`), a deprecation warning raised inside its own pytree helper, its
+    warning that an epoch has fewer batches than ``log_every_n_steps`` (it counts logged steps over the
+    whole run, not per epoch, so a short epoch loses nothing) and MLflow's INFO lines on setting up its
+    database; every other warning and error stays. Call once per process (the CLI, and each
+    stream-building worker)."""
     for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
         logging.getLogger(name).addFilter(_no_banner)
     warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)")
+    warnings.filterwarnings("ignore", message=r"The number of training batches \(\d+\) is smaller than")
+    logging.getLogger("mlflow.store.db.utils").setLevel(logging.WARNING)

@@ -67,6 +67,8 @@ def infer_stream(
             f"(an evidential-stage artifact), got stage {weights.stage!r}"
         )
 
+    seed = weights.meta["config"].get("seed")  # the stream's, for the console lines
+
     def build(workdir: Path) -> dict[str, Any]:
         started = time.perf_counter()
         dataset = AntiUAVDataset(Path(settings.data.root).expanduser(), split)
@@ -79,6 +81,7 @@ def infer_stream(
             batch_size=settings.trainer.infer_batch_size,
             conf_thres=config["conf_thres"],
             device=resolve_device(settings.trainer.accelerator),
+            label=modality if seed is None else f"{modality} seed {seed}",
         )
         write_records(records, workdir / RECORDS_FILE)
         seconds = time.perf_counter() - started

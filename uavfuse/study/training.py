@@ -46,6 +46,7 @@ from omegaconf.errors import OmegaConfBaseException
 from torch.utils.data import TensorDataset
 
 from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig
+from uavfuse.console import interactive
 from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
 from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
 from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict, resolve_device
@@ -64,6 +65,7 @@ from uavfuse.stages.gate import (
     gate_loader,
 )
 from uavfuse.stages.gaussian import GaussianStage
+from uavfuse.stages.progress import StageProgress
 from uavfuse.study.artifacts import Artifact, ArtifactStore, artifact_key
 from uavfuse.study.mlflow_runs import default_tracking_uri, git_sha, log_params
 
@@ -258,10 +260,12 @@ def _trainer(
     val_every_steps: int | None = None,
     validate: bool = True,
     precision: str | None = None,
+    progress_bar: bool = True,
 ) -> L.Trainer:
     """Lightning Trainer of one stage (a ConfigError, not Lightning's traceback, when ``trainer.accelerator``
     asks for a GPU that is not there): periodic ``last.ckpt`` in ``workdir``, no sanity validation;
-    ``precision`` None = ``train.precision``."""
+    ``precision`` None = ``train.precision``. Lightning's bar only where ``progress_bar`` and
+    ``trainer.progress_bar`` allow it, in a single interactive process (``uavfuse.console.interactive``)."""
     if settings.trainer.accelerator != "auto":
         try:
             resolve_device(settings.trainer.accelerator)
@@ -290,7 +294,7 @@ def _trainer(
         gradient_clip_val=grad_clip,
         logger=logger if logger is not None else False,
         callbacks=[checkpoint, *([LearningRateMonitor("step")] if logger is not None else []), *callbacks],
-        enable_progress_bar=hw.progress_bar,
+        enable_progress_bar=progress_bar and hw.progress_bar and interactive(),
         enable_model_summary=False,
         log_every_n_steps=hw.log_every_n_steps,
         num_sanity_val_steps=0,
@@ -353,7 +357,7 @@ def _fit_detector_stage(
         max_steps=module.total_steps,
         max_epochs=-1,
         logger=logger,
-        callbacks=[throughput, *callbacks],
+        callbacks=[throughput, StageProgress(f"{modality} seed {seed}", stage), *callbacks],
         accumulate=stage_cfg.accumulate,
         grad_clip=stage_cfg.grad_clip,
         val_every_steps=stage_cfg.val_every_steps,
@@ -435,9 +439,10 @@ def _fit_gate(
         max_steps=-1,
         max_epochs=gate_cfg.epochs,
         logger=logger,
-        callbacks=callbacks,
+        callbacks=[StageProgress(f"seed {seed}", f"gate {encoding}"), *callbacks],
         validate=False,
         precision="32-true",  # a 97-parameter MLP: no reason for reduced precision
+        progress_bar=False,  # a few seconds: the start and final lines say enough
     )
     trainer.fit(
         module,

@@ -34,8 +34,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import cv2
-from tqdm.auto import tqdm
 
+from uavfuse.console import Progress
 from uavfuse.data.attributes import ATTRIBUTE_FLAGS, write_attributes_sidecar
 from uavfuse.data.layout import ATTRIBUTES_CSV, MODALITIES, SPLITS, label_path, video_path
 from uavfuse.data.synth.config import (
@@ -226,8 +226,7 @@ def generate_dataset(
         tmp.mkdir()
         for split in SPLITS:
             (tmp / split).mkdir()
-        bar = tqdm(total=len(jobs), desc=f"synth {cfg.name}", unit="seq", disable=not progress)
-        with bar:
+        with Progress(f"synth {cfg.name}", "generate", len(jobs), "seq", show=progress) as bar:
             if num_workers > 1 and len(jobs) > 1:
                 context = _pool_context()
                 workers = min(num_workers, len(jobs))
@@ -235,12 +234,12 @@ def generate_dataset(
                     records = []
                     for record in pool.map(_job, jobs):
                         records.append(record)
-                        bar.update()
+                        bar.advance()
             else:
                 records = []
                 for job in jobs:
                     records.append(_job(job))
-                    bar.update()
+                    bar.advance()
         write_attributes_sidecar(tmp / ATTRIBUTES_CSV, {r["name"]: r["attributes"] for r in records})
         summary = _summary(root, h, records, created=True, seconds=0.0)
         manifest = {
