@@ -132,3 +132,14 @@ def test_boxes_match_the_rendered_sprite(index):
         assert (inner > 0).mean() > 0.3
         checked += 1
     assert checked >= 8
+
+
+def test_a_light_drone_is_brighter_than_its_sky_but_keeps_dark_motors():
+    seq = render(cfg_with(target={"light_share": 1.0, "size_px": [30.0, 40.0]}, scene={"clouds": [0, 0]}), 2)
+    labels, frames = seq.labels["visible"], seq.frames["visible"]
+    t = int(np.flatnonzero(labels.exist)[0])
+    x, y, w, h = (int(round(v)) for v in labels.boxes[t])
+    patch = frames[t, y : y + h, x : x + w].astype(float).mean(axis=2)
+    sky = np.median(frames[t, : max(y, 1)].astype(float).mean(axis=2))
+    assert patch.max() > sky + 20  # the white shell
+    assert patch.min() < sky - 40  # the dark motors

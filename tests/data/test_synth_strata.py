@@ -1,4 +1,4 @@
-"""Stratified per-sequence conditions: exact counts per split, uniform marginals, the test split's coverage."""
+"""Stratified per-sequence conditions: exact counts per split, uniform marginals, test-split coverage."""
 
 import math
 

@@ -15,7 +15,8 @@ affine map of those coordinates, applied identically to the image and to the box
   anywhere. A hard negative (probability ``crop_hard_prob`` per crop, in ``augment_train``) is instead
   centred on a pixel drawn with probability proportional to the frame's ``texture_map`` (skylines,
   building windows, cloud edges: where a small-target detector fires falsely), warped with the frame
-  so the affine border adds no texture; it contains the target only by chance. A frame smaller than the crop is padded right/bottom with 114 first.
+  so the affine border adds no texture; it contains the target only by chance. A frame smaller than
+  the crop is padded right/bottom with 114 first.
 - ``hflip``: x ↦ W − x.
 - ``hsv_jitter``: YOLOv5's HSV gains, r = 1 + U(−1, 1)·(h, s, v), applied through OpenCV's 8-bit HSV
   (hue in [0, 180), wrapping; saturation and value clipped to [0, 255]) with lookup tables.

@@ -44,7 +44,8 @@ def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
     unknown = sorted(set(overrides) - set(STREAM_OVERRIDE_GROUPS))
     if unknown:
         raise ConfigError(
-            f"stream_overrides.{modality}: {unknown} cannot differ per stream (allowed: {STREAM_OVERRIDE_GROUPS})"
+            f"stream_overrides.{modality}: {unknown} cannot differ per stream "
+            f"(allowed: {STREAM_OVERRIDE_GROUPS})"
         )
     return OmegaConf.merge(OmegaConf.create(sized), overrides)
 

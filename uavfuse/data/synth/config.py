@@ -24,7 +24,7 @@ from typing import Any
 
 from uavfuse.errors import ConfigError
 
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3
 """Bumped whenever the generator's output for a given config changes; part of ``config_hash``."""
 
 MODALITY_NAMES = ("infrared", "visible")

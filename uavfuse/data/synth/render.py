@@ -31,6 +31,7 @@ from uavfuse.data.synth.sprite import SpritePatch, rasterize
 
 HEAT = (1.0, 0.55, 0.9, 0.2)  # body, arms, motors, rotor discs
 _RGB_PART_SHADE = (1.0, 0.9, 0.75, 1.1)
+_MOTORS = 2  # index of the motors in the part order (body, arms, motors, rotors)
 
 
 def _clip_patch(patch: SpritePatch, width: int, height: int):
@@ -123,6 +124,8 @@ def render_visible(plan) -> Iterator[np.ndarray]:
     gain = cond.li_gain if cond.li else 1.0
     std = cond.li_noise_std if cond.li else noise_std
     colours = np.clip(np.array(_RGB_PART_SHADE)[:, None] * gray + tint, 0, 255) * gain
+    if light:  # a white shell keeps its dark motors
+        colours[_MOTORS] = np.clip(_RGB_PART_SHADE[_MOTORS] * dark_gray + tint, 0, 255) * gain
     bird_gray = scene.birds.gray * gain
     base, cloud_delta, occluder = _composer(layers, gain)
     has_clouds = scene.clouds.rows.size > 0
