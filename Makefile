@@ -65,3 +65,4 @@ lint: $(VENV)/.installed ## Lint and format-check with ruff
 bench: $(VENV)/.installed ## Run the speed benchmarks (numbers, not pass/fail)
 	$(PY) benchmarks/bench_metrics.py
 	$(PY) benchmarks/bench_fusion.py
+	$(PY) benchmarks/bench_train_step.py

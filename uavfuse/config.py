@@ -19,14 +19,13 @@ from typing import Any
 from uavfuse.data.datamodule import StreamDataConfig
 from uavfuse.data.synth.config import SynthConfig
 from uavfuse.data.synth.config import register_configs as register_synth_configs
-from uavfuse.errors import ConfigError
+from uavfuse.detector.precision import check_precision
 from uavfuse.fusion.methods import METHODS
 from uavfuse.stages.baseline import DetectorStageConfig
 from uavfuse.stages.evidential import EvidentialConfig
 from uavfuse.stages.gate import GateConfig
 from uavfuse.stages.gaussian import GaussianConfig
 
-PRECISIONS = ("32-true", "bf16-mixed", "16-mixed")
 SCHEMA_NAME = "study_schema"
 
 
@@ -49,7 +48,8 @@ class ModelConfig:
 @dataclass
 class TrainConfig:
     """Training recipe of every stage (``conf/train``), by default the study's (DESIGN.md §3; the
-    baseline accumulates 4 batches of 16, YOLOv5's nominal batch 64); ``precision`` is Lightning's."""
+    baseline accumulates 4 batches of 16, YOLOv5's nominal batch 64); ``precision`` is Lightning's
+    (:data:`~uavfuse.detector.precision.PRECISIONS`) or ``auto``, decided at runtime."""
 
     precision: str = "32-true"
     baseline: DetectorStageConfig = field(default_factory=lambda: DetectorStageConfig(accumulate=4))
@@ -58,8 +58,7 @@ class TrainConfig:
     gate: GateConfig = field(default_factory=GateConfig)
 
     def __post_init__(self) -> None:
-        if self.precision not in PRECISIONS:
-            raise ConfigError(f"train.precision must be one of {PRECISIONS}, got {self.precision!r}")
+        check_precision(self.precision)
 
 
 @dataclass

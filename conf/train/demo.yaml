@@ -3,11 +3,14 @@
 # budget, EMA tau a fraction of the budget, batch 16 without accumulation, no stage validation (the
 # study's records evaluate every stream on val and test). Budgets are optimizer steps, sized so the
 # main job (3 seeds x 2 streams, two single-threaded streams at a time) fits 30 minutes on a 2-core
-# CPU: about 1.9 steps/s per stream for YOLOv5n-P34 on 96-px crops, fp32 channels-last (this CPU has
-# no bf16 units: bf16 autocast measured 1.4x slower than fp32 here).
+# CPU: about 1.9 steps/s per stream for YOLOv5n-P34 on 96-px crops, fp32 channels-last. Precision `auto`:
+# bf16 autocast where the CPU has AMX (amx_bf16) and a short measurement finds it faster (~3x there),
+# else fp32 (an AVX2 CPU emulates bf16: 1.4x slower than fp32); the choice enters the artifact key.
 defaults:
   - paper
   - _self_
+
+precision: auto
 
 baseline:
   epochs: null

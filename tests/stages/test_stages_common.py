@@ -49,6 +49,32 @@ def test_ema_update_matches_hand_computation():
     torch.testing.assert_close(ema.module[0].weight, d2 * before["0.weight"] + (1 - d2) * w)
 
 
+def test_ema_update_is_the_per_entry_lerp_bit_for_bit():
+    """The one-call update equals ``lerp_`` entry by entry over the state_dict (the formula of the module
+    docs), also after model and average were moved to channels-last (new buffer tensors)."""
+    torch.manual_seed(0)
+    model = _net()
+    ema = ModelEMA(model, decay=0.9999, tau=2.0)
+    model.to(memory_format=torch.channels_last)
+    ema.module.to(memory_format=torch.channels_last)
+    expected = {k: v.clone() for k, v in ema.module.state_dict().items()}
+    for t in range(1, 4):
+        model(torch.rand(2, 3, 8, 8))  # moves the batch-norm statistics and its counter
+        with torch.no_grad():
+            for p in model.parameters():
+                p.add_(torch.randn_like(p))
+        ema.update(model)
+        weight = 1.0 - ema.decay_at(t)
+        for name, value in model.state_dict().items():
+            if value.is_floating_point():
+                expected[name].lerp_(value.detach(), weight)
+            else:
+                expected[name].copy_(value)
+    state = ema.module.state_dict()
+    assert all(torch.equal(state[k], expected[k]) for k in expected)
+    assert int(state["1.num_batches_tracked"]) == 3
+
+
 def test_ema_keeps_frozen_entries_bit_identical_and_round_trips():
     model = _net()
     ema = ModelEMA(model, decay=0.9999, tau=5.0)

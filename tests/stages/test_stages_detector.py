@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import csv as csv_module
+
 import lightning as L
 import pytest
 import torch
 from lightning.pytorch.callbacks import Callback
+from lightning.pytorch.loggers import CSVLogger
 from torch.utils.data import DataLoader
 
 from uavfuse.detector import YOLOv5
@@ -34,14 +37,14 @@ def tiny(**heads) -> YOLOv5:
     return YOLOv5.variant("tiny", levels=(3, 4), anchors=ANCHORS, **heads)
 
 
-def fit(stage: L.LightningModule, steps: int, callbacks=()) -> L.Trainer:
+def fit(stage: L.LightningModule, steps: int, callbacks=(), **trainer_args) -> L.Trainer:
     trainer = L.Trainer(
         max_steps=steps,
-        logger=False,
         enable_checkpointing=False,
         enable_progress_bar=False,
         enable_model_summary=False,
         callbacks=list(callbacks),
+        **{"logger": False, **trainer_args},
     )
     trainer.fit(stage, train_dataloaders=loader())
     return trainer
@@ -135,3 +138,38 @@ def test_stage_models_must_have_their_heads():
         EvidentialStage(tiny(gaussian=True), EvidentialConfig(), steps_per_epoch=4)
     with pytest.raises(ConfigError, match="does not fit"):
         BaselineStage(tiny(), DetectorStageConfig(epochs=None, max_steps=50), steps_per_epoch=4)
+
+
+def test_a_fit_is_the_bare_recipe_bit_for_bit(tmp_path):
+    """Lightning's fit of the baseline stage computes exactly, bit for bit, the recipe written out by hand
+    (schedule, channels-last forward, loss seeded per step, zero_grad, backward, norm clipping, SGD step,
+    EMA update), whether or not a step logs; the stage hands Lightning its scalars on the steps Lightning
+    writes to the logger only, and the logger still gets every one of those."""
+    optim = OptimConfig(warmup_epochs=0, warmup_min_steps=3)
+    cfg = DetectorStageConfig(epochs=None, max_steps=6, optim=optim, ema_tau=2.0)
+    stage = BaselineStage(tiny(), cfg, steps_per_epoch=8, seed=3)
+    calls, log = [], stage.log
+    stage.log = lambda name, value, **kw: (calls.append((stage.global_step, name)), log(name, value, **kw))
+    csv = CSVLogger(tmp_path, name="", version="")
+    fit(stage, 6, gradient_clip_val=cfg.grad_clip, log_every_n_steps=2, logger=csv)
+    assert sorted({step for step, name in calls}) == [1, 3, 5] and len(calls) == 3 * 4  # loss + 3 parts
+    rows = list(csv_module.DictReader((tmp_path / "metrics.csv").open()))
+    assert [int(r["step"]) for r in rows if r["train/loss"]] == [1, 3, 5]  # Lightning's every-2nd steps
+
+    ref = BaselineStage(tiny(), cfg, steps_per_epoch=8, seed=3)
+    model, loss_fn = ref.model.to(memory_format=torch.channels_last).train(), ref.loss_fn
+    ref.ema.module.to(memory_format=torch.channels_last)
+    optimizer = ref.configure_optimizers()
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    for step, batch in zip(range(6), loader(), strict=False):
+        ref.schedule.apply(optimizer, step)
+        out = model(batch["images"].contiguous(memory_format=torch.channels_last))
+        loss_fn.generator = torch.Generator().manual_seed(3 * 1_000_003 + step * 7919 + step)
+        total, _ = loss_fn(out, batch["targets"])
+        optimizer.zero_grad()
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+        optimizer.step()
+        ref.ema.update(model)
+    assert not changed(ref.model.state_dict(), stage.model.state_dict())
+    assert not changed(ref.ema.module.state_dict(), stage.ema.module.state_dict())

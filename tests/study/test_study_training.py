@@ -19,9 +19,10 @@ from uavfuse.data import AntiUAVDataset
 from uavfuse.data.fingerprint import dataset_fingerprint
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.data.synth.writer import generate_dataset
+from uavfuse.detector import precision as P
 from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.records.schema import read_records
-from uavfuse.study.artifacts import ArtifactStore
+from uavfuse.study.artifacts import ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
 from uavfuse.study.training import WEIGHTS_FILE, load_gate, load_stage_model, train_gate, train_stream
 
@@ -204,6 +205,28 @@ def test_keys_survive_moved_data_and_a_moved_checkout(smoke, tmp_path, monkeypat
         s: a.key for s, a in smoke["streams"]["infrared"].items()
     }
     assert dataset_fingerprint(copy) == dataset_fingerprint(smoke["cfg"].data.root)
+
+
+def test_precision_auto_is_resolved_into_the_key_meta_and_run(smoke, monkeypatch):
+    """``auto`` is keyed as what it resolves to: on a (simulated) AMX CPU where bf16 measures faster it
+    finds the smoke run's bf16-mixed stages, while 32-true (a CPU without AMX) is another key, so the
+    two machines never share a cached stage. Meta and MLflow run record the precision used."""
+    stages = smoke["streams"]["infrared"]
+    result = stages["baseline"].meta["result"]
+    assert result["precision"] == "bf16-mixed"
+    run = mlflow.MlflowClient(smoke["cfg"].logger.tracking_uri).get_run(result["mlflow_run_id"])
+    assert run.data.tags["precision"] == "bf16-mixed" and run.data.params["precision"] == "bf16-mixed"
+    monkeypatch.setattr(P, "_auto", {})
+    monkeypatch.setattr(P, "cpu_flags", lambda: frozenset({"amx_bf16"}))
+    monkeypatch.setattr(P, "step_seconds", lambda model, images, *, bf16: 1.0 if bf16 else 3.0)
+    read_only = ArtifactStore(smoke["store"].root, read_only=True)
+    cfg = smoke["cfg"].copy()
+    cfg.train.precision = "auto"
+    found = train_stream(cfg, "infrared", 0, read_only)
+    assert {s: a.key for s, a in found.items()} == {s: a.key for s, a in stages.items()}
+    cfg.train.precision = "32-true"
+    with pytest.raises(MissingArtifactError, match="baseline/"):
+        train_stream(cfg, "infrared", 0, read_only)
 
 
 def _real_layout(root: Path, label: str = '{"exist": [1], "gt_rect": [[1, 2, 3, 4]]}') -> Path:

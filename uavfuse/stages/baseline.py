@@ -23,6 +23,11 @@ faster (about 1.2× per training step on a 2-core CPU); saved weights load into 
 Counters: every schedule is a function of ``global_step`` (optimizer steps), so a run resumed from a
 Lightning checkpoint continues exactly; the EMA state (weights and update count) travels in the
 checkpoint under ``"ema"``.
+
+Per-step cost (``benchmarks/bench_train_step.py`` times a fit against a bare loop of the same step):
+``requires_grad`` is set only when :meth:`BaselineStage.phase_of` changes (setting it for every
+parameter cost ~3 ms a step), and the training scalars reach ``self.log`` only on the steps Lightning
+writes to its logger (``trainer.log_every_n_steps``; each call is ~0.5 ms of Lightning bookkeeping).
 """
 
 from __future__ import annotations
@@ -114,6 +119,7 @@ class BaselineStage(L.LightningModule):
             model, components=STAGE_COMPONENTS[self.stage], config=cfg.loss
         )
         self.set_phase(0)
+        self._phase: int | None = None  # the phase set_phase last applied in training (None: not yet)
         self.ema = ModelEMA(model, cfg.ema_decay, cfg.ema_tau)
         self.last_val_ap50: float | None = None
         self.last_val_step: int | None = None
@@ -122,6 +128,11 @@ class BaselineStage(L.LightningModule):
     # --- stage-specific hooks (overridden by the Gaussian and evidential stages) ----------------------
     def _budget(self) -> int:
         return resolve_steps(self.cfg.epochs, self.cfg.max_steps, self.steps_per_epoch, self.stage)
+
+    def phase_of(self, step: int) -> int:
+        """The training phase of optimizer step ``step`` (baseline: one); :meth:`set_phase` gives every
+        step of a phase the same ``requires_grad``."""
+        return 0
 
     def set_phase(self, step: int) -> None:
         """Set ``requires_grad`` for optimizer step ``step`` (baseline: everything trains)."""
@@ -161,11 +172,18 @@ class BaselineStage(L.LightningModule):
 
     def on_train_batch_start(self, batch: Any, batch_idx: int) -> None:
         step = self.global_step
-        was = [p.requires_grad for p in self.model.parameters()]
-        self.set_phase(step)
-        if was != [p.requires_grad for p in self.model.parameters()]:
+        phase = self.phase_of(step)
+        if phase != self._phase:  # the first step of a fit (fresh or resumed) or of a new phase
+            self.set_phase(step)
             self.train(True)  # refresh which normalisation layers are frozen
+            self._phase = phase
         self.apply_schedule(self.trainer.optimizers[0], step)
+
+    def logs_this_step(self) -> bool:
+        """Whether Lightning writes this optimizer step's metrics to its logger: its rule for
+        ``log_every_n_steps`` (step ``global_step + 1`` a multiple of it, or the trainer stopping)."""
+        every = self.trainer.log_every_n_steps
+        return every > 0 and ((self.global_step + 1) % every == 0 or self.trainer.should_stop)
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         out = self.model(batch["images"].contiguous(memory_format=torch.channels_last))
@@ -175,10 +193,11 @@ class BaselineStage(L.LightningModule):
             self.seed * 1_000_003 + self.global_step * 7919 + batch_idx
         )
         total, parts = self.loss_fn(out, batch["targets"], kl_weight=self.kl_weight(self.global_step))
-        size = batch["images"].shape[0]
-        self.log("train/loss", total.detach(), prog_bar=True, batch_size=size)
-        for name in self.loss_fn.components:
-            self.log(f"train/{name}", parts[name], batch_size=size)
+        if self.logs_this_step():
+            size = batch["images"].shape[0]
+            self.log("train/loss", total.detach(), prog_bar=True, batch_size=size)
+            for name in self.loss_fn.components:
+                self.log(f"train/{name}", parts[name], batch_size=size)
         return total
 
     def optimizer_step(self, *args: Any, **kwargs: Any) -> None:

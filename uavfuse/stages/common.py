@@ -14,10 +14,12 @@ to ``momentum``. ``W = max(round(warmup_epochs * steps_per_epoch), warmup_min_st
 (its minimum of 100 iterations is the §8 "warm-up in steps" guard for short schedules).
 
 EMA (YOLOv5's ModelEMA): after update ``t`` (1-based) ``ema <- d_t ema + (1 - d_t) model`` with
-``d_t = decay (1 - exp(-t / tau))`` for every floating-point entry of the state_dict (parameters and
-batch-norm statistics); integer buffers are copied. It is our own because torch's ``AveragedModel``
-has no ramped decay over buffers with a checkpointable update count in one object; the update uses
-``lerp_``, so an entry that equals the model's stays bit-identical (frozen parameters do not drift).
+``d_t = decay (1 - exp(-t / tau))`` for every floating-point parameter and buffer (batch-norm statistics,
+and constants such as the strides); integer buffers are copied. It is our own because torch's
+``AveragedModel`` has no ramped decay over buffers with a checkpointable update count in one object; the
+update is one ``lerp_`` over all tensors at once (``torch._foreach_lerp_``, as torch's optimisers do:
+the arithmetic of a loop of ``lerp_`` at half the cost of one over the state_dict), so an entry that
+equals the model's stays bit-identical (frozen parameters do not drift).
 """
 
 from __future__ import annotations
@@ -231,15 +233,17 @@ class ModelEMA:
 
     @torch.no_grad()
     def update(self, model: nn.Module) -> None:
+        """One EMA step towards ``model``, whose parameters and buffers match ``module``'s one to one
+        (the model it copied, in any memory format)."""
         self.updates += 1
         weight = 1.0 - self.decay_at(self.updates)
-        current = model.state_dict()
-        for name, ema_value in self.module.state_dict().items():
-            value = current[name].detach()
-            if ema_value.is_floating_point():
-                ema_value.lerp_(value.to(ema_value.dtype), weight)
-            else:
-                ema_value.copy_(value)
+        pairs = zip(_tensors(self.module), _tensors(model), strict=True)
+        floating, integer = [], []
+        for pair in pairs:
+            (floating if pair[0].is_floating_point() else integer).append(pair)
+        torch._foreach_lerp_([e for e, _ in floating], [m for _, m in floating], weight)
+        for ema_value, value in integer:
+            ema_value.copy_(value)
 
     def state_dict(self) -> dict[str, Any]:
         return {"updates": self.updates, "module": self.module.state_dict()}
@@ -247,6 +251,10 @@ class ModelEMA:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.updates = int(state["updates"])
         self.module.load_state_dict(state["module"])
+
+
+def _tensors(module: nn.Module) -> list[torch.Tensor]:
+    return [*module.parameters(), *module.buffers()]
 
 
 def set_frozen_norm_eval(module: nn.Module) -> None:

@@ -57,5 +57,6 @@ class EvidentialStage(BaselineStage):
         return kl_annealing_weight(step / self.steps_per_epoch, self.cfg.kl_anneal_epochs)
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        self.log("train/kl_weight", self.kl_weight(self.global_step), batch_size=batch["images"].shape[0])
+        if self.logs_this_step():
+            self.log("train/kl_weight", self.kl_weight(self.global_step), batch_size=batch["images"].shape[0])
         return super().training_step(batch, batch_idx)

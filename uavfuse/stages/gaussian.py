@@ -70,6 +70,10 @@ class GaussianStage(BaselineStage):
     def in_head_phase(self, step: int) -> bool:
         return step < self.head_steps
 
+    def phase_of(self, step: int) -> int:
+        """0 in the head warm-up, 1 in the full fine-tune."""
+        return 0 if self.in_head_phase(step) else 1
+
     def set_phase(self, step: int) -> None:
         if self.in_head_phase(step):
             self.model.set_trainable("var")

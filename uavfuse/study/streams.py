@@ -25,7 +25,7 @@ from uavfuse.records.schema import read_records
 from uavfuse.stages.common import quiet_lightning
 from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
-from uavfuse.study.training import train_gate, train_stream
+from uavfuse.study.training import parse_settings, train_gate, train_precision, train_stream
 
 RECORD_SPLITS = ("train", "val", "test")
 
@@ -137,6 +137,9 @@ def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
         return
     threads = max(1, len(os.sched_getaffinity(0)) // workers)
     resolved = OmegaConf.to_container(cfg, resolve=True)
+    # every process trains with this process's answer to train.precision=auto (keys agree)
+    first = stream_cfg(cfg, tasks[0][0])
+    resolved["train"]["precision"] = train_precision(parse_settings(first), tasks[0][0]).value
     context = multiprocessing.get_context("spawn")
     watch = {"initializer": _die_with_parent, "initargs": (os.getpid(),)}
     with ProcessPoolExecutor(workers, mp_context=context, **watch) as pool:

@@ -13,15 +13,18 @@ Artifact keys (:class:`~uavfuse.study.artifacts.ArtifactStore`): stage name + th
 stage depends on — the dataset's content fingerprint (never its path) and the data settings that shape
 training batches (all but :data:`DATA_NOT_IN_KEY`: loader plumbing and the evaluation splits), the
 model settings (initial weights by their digest) (not the inference threshold), that
-stage's train settings (not the validation cadence), ``precision``, the seed — + the upstream artifact
-key + the package version. A finished artifact is reused, never retrained. A stage killed mid-way
-resumes from ``<workdir>/last.ckpt`` (saved every ``trainer.checkpoint_every_n_steps`` optimizer steps)
-in the same MLflow run, to the weights an uninterrupted run reaches (the loader resumes mid-epoch).
+stage's train settings (not the validation cadence), ``precision`` as resolved (``auto`` becomes the
+value this machine trains with, :func:`train_precision`, so machines with and without bf16 units never
+share a stage), the seed — + the upstream artifact key + the package version. A finished artifact is
+reused, never retrained. A stage killed mid-way resumes from ``<workdir>/last.ckpt`` (saved every
+``trainer.checkpoint_every_n_steps`` optimizer steps) in the same MLflow run, to the weights an
+uninterrupted run reaches (the loader resumes mid-epoch).
 
 Payload of a detector-stage artifact: ``weights.pt``, the EMA state_dict (load with
 ``torch.load(path, weights_only=True)`` or :func:`load_stage_model`); meta ``result``: ``model`` (the
 ``YOLOv5`` constructor kwargs, anchors in pixels included), ``global_step``, ``steps_per_epoch``,
-``val_ap50`` (final EMA weights), ``train_images_per_s``, ``train_seconds``, ``mlflow_run_id``.
+``val_ap50`` (final EMA weights), ``precision``, ``train_images_per_s``, ``train_seconds``,
+``mlflow_run_id`` (whose run is tagged ``precision`` too).
 Anchors: ``model.anchors`` = ``default`` (YOLOv5's), ``auto`` (k-means refit on the training split's
 boxes in input pixels, done in the baseline stage and inherited downstream) or explicit ``[L][A][2]``
 pixels.
@@ -50,6 +53,7 @@ from uavfuse.console import interactive
 from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
 from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
 from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict, resolve_device
+from uavfuse.detector.precision import AUTO, Precision, resolve_precision
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import ENCODINGS, GateMLP
 from uavfuse.fusion.methods import gate_inputs
@@ -103,7 +107,8 @@ def _group(cfg: Any, name: str, schema: type) -> Any:
 
 
 def parse_settings(cfg: DictConfig | Mapping[str, Any]) -> Settings:
-    """Validate the ``data``, ``model``, ``train``, ``trainer`` and ``logger`` groups of ``cfg``."""
+    """Validate the ``data``, ``model``, ``train``, ``trainer`` and ``logger`` groups of ``cfg``
+    (``train.precision`` as given: ``auto`` stays unresolved, see :func:`train_precision`)."""
     if isinstance(cfg, Mapping):
         cfg = OmegaConf.create(dict(cfg))
     if cfg.get("data") is None:
@@ -115,6 +120,30 @@ def parse_settings(cfg: DictConfig | Mapping[str, Any]) -> Settings:
         trainer=_group(cfg, "trainer", TrainerConfig),
         logger=_group(cfg, "logger", LoggerConfig),
     )
+
+
+def train_precision(settings: Settings, modality: str) -> Precision:
+    """``train.precision`` with ``auto`` resolved (:func:`~uavfuse.detector.precision.resolve_precision`,
+    once per process; its CPU measurement runs the baseline network, without initial weights, on two
+    images at ``modality``'s training input size)."""
+
+    def probe() -> tuple[YOLOv5, torch.Tensor]:
+        net = baseline_model(dataclasses.replace(settings.model, init_from=None), None)
+        size = StreamDataModule(stream_data(settings, modality, 0, 2)).train_size
+        images = torch.rand(2, 3, *size).contiguous(memory_format=torch.channels_last)
+        return net.to(memory_format=torch.channels_last).train(), images
+
+    setting = settings.train.precision
+    device_type = _device(settings).type if setting == AUTO else None  # explicit: no device needed
+    return resolve_precision(setting, device_type, probe)
+
+
+def _device(settings: Settings) -> torch.device:
+    """The device of ``trainer.accelerator`` (a ConfigError naming it when it asks for a missing GPU)."""
+    try:
+        return resolve_device(settings.trainer.accelerator)
+    except ConfigError as err:
+        raise ConfigError(f"trainer.accelerator={settings.trainer.accelerator}: {err}") from err
 
 
 def stream_data(settings: Settings, modality: str, seed: int, batch_size: int) -> StreamDataConfig:
@@ -267,10 +296,7 @@ def _trainer(
     ``precision`` None = ``train.precision``. Lightning's bar only where ``progress_bar`` and
     ``trainer.progress_bar`` allow it, in a single interactive process (``uavfuse.console.interactive``)."""
     if settings.trainer.accelerator != "auto":
-        try:
-            resolve_device(settings.trainer.accelerator)
-        except ConfigError as err:
-            raise ConfigError(f"trainer.accelerator={settings.trainer.accelerator}: {err}") from err
+        _device(settings)
     hw = settings.trainer
     checkpoint = ModelCheckpoint(
         dirpath=workdir,
@@ -348,7 +374,8 @@ def _fit_detector_stage(
         model, stage_cfg, steps_per_epoch=steps_per_epoch, conf_thres=settings.model.conf_thres, seed=seed
     )
     config = _stage_config(settings, stage, modality, seed)
-    tags = {"seed": seed, "modality": modality, "stage": stage, "artifact_key": key}
+    precision = settings.train.precision
+    tags = {"seed": seed, "modality": modality, "stage": stage, "artifact_key": key, "precision": precision}
     logger = _logger(settings, workdir, f"{modality}-{stage}-seed{seed}", tags, config)
     throughput = _Throughput()
     trainer = _trainer(
@@ -377,6 +404,7 @@ def _fit_detector_stage(
         "total_steps": int(module.total_steps),
         "steps_per_epoch": steps_per_epoch,
         "val_ap50": module.last_val_ap50,
+        "precision": precision,
         "train_images_per_s": throughput.rate,
         "train_seconds": seconds,
         "mlflow_run_id": None if logger is None else logger.run_id,
@@ -396,6 +424,8 @@ def train_stream(
     Returns ``{stage: Artifact}`` in stage order. ``callbacks`` are added to every stage's Trainer.
     """
     settings = parse_settings(cfg)
+    train = dataclasses.replace(settings.train, precision=train_precision(settings, modality).value)
+    settings = dataclasses.replace(settings, train=train)
     out: dict[str, Artifact] = {}
     upstream: Artifact | None = None
     for stage in STREAM_STAGES:
