@@ -16,6 +16,10 @@ img_size:                 # the synthetic cameras' native sizes, padded to multi
   visible: [224, 384]
 data:
   train_crop: 96           # random crops around / away from the target; validation on full frames
+stream_overrides:
+  visible:                 # the harder stream (dark and light drones against a structured sky)
+    train:
+      baseline: {max_steps: 1500, ema_tau: 375.0, optim: {lr0: 0.02}}
 eval:                      # evaluation over cached records is cheap: fill the λ and encoding tables too
   lambdas: [0.25, 0.5, 1.0, 2.0, 4.0]
   encodings: [vacuous, objectness]
