@@ -12,7 +12,6 @@ as given and torch reports AMX only through private helpers.
 
 from __future__ import annotations
 
-import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
+from uavfuse.console import say
 from uavfuse.errors import ConfigError
 
 PRECISIONS = ("32-true", "bf16-mixed", "16-mixed")
@@ -28,8 +28,6 @@ AUTO = "auto"
 CPUINFO = Path("/proc/cpuinfo")
 AMX_FLAG = "amx_bf16"
 MEASURE_STEPS = 3
-
-log = logging.getLogger(__name__)
 
 # The network (a YOLOv5 in train mode) and a small input batch that the CPU measurement runs on.
 Probe = Callable[[], tuple[nn.Module, Tensor]]
@@ -68,7 +66,7 @@ def check_precision(setting: str) -> None:
 
 def resolve_precision(setting: str, device_type: str | None, probe: Probe) -> Precision:
     """``setting`` itself when explicit; for ``auto`` the rule of the module docs on ``device_type``
-    (cpu | cuda; read for ``auto`` only), decided (and logged) once per process and device type.
+    (cpu | cuda; read for ``auto`` only), decided (and printed) once per process and device type.
     ``probe`` is called only when the CPU measurement runs."""
     check_precision(setting)
     if setting != AUTO:
@@ -77,7 +75,7 @@ def resolve_precision(setting: str, device_type: str | None, probe: Probe) -> Pr
         raise ValueError("train.precision=auto needs the device type it trains on")
     if device_type not in _auto:
         _auto[device_type] = _decide(device_type, probe)
-        log.info("train.precision=auto: %s (%s)", *_auto[device_type])
+        say("[precision] train.precision=auto: {} ({})".format(*_auto[device_type]))
     return _auto[device_type]
 
 
