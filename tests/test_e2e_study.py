@@ -117,12 +117,15 @@ def test_the_mlflow_tree_a_researcher_browses(main_job):
     assert figures <= {"figures/reliability_val.png", "figures/sparsification_test.png"}
 
 
-def test_a_rerun_with_nothing_to_do_adds_no_run_and_changes_no_artifact(main_job):
+def test_a_rerun_with_nothing_to_do_adds_no_run_and_changes_no_artifact(main_job, capsys):
     before, (_, runs_before) = artifact_dirs(main_job), all_runs(main_job)
+    capsys.readouterr()
     uavfuse("run", "experiment=smoke")
     _, runs_after = all_runs(main_job)
     assert artifact_dirs(main_job) == before
     assert sorted(r.info.run_id for r in runs_after) == sorted(r.info.run_id for r in runs_before)
+    summary = [line for line in capsys.readouterr().out.splitlines() if "evaluations" in line]
+    assert summary == [f"[seed {s}] evaluations  0 run, 8 already in MLflow (skipped)" for s in (0, 1)]
 
 
 def test_rerunning_the_main_job_trains_and_counts_nothing_twice(main_job):

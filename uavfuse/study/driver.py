@@ -26,6 +26,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.bench import BenchResult, device_name, run_bench
+from uavfuse.console import say
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.synth import generate_dataset
 from uavfuse.detector import resolve_device
@@ -93,8 +94,10 @@ def run_study(cfg: DictConfig, store: ArtifactStore, tracking: Tracking) -> Trac
     for seed in cfg.seeds:
         seed_artifacts = train_seed(cfg, int(seed), store, gate_encodings=gate_encodings(ev))
         load_splits = functools.cache(functools.partial(paired_splits, seed_artifacts))  # read if needed
-        for job in (j for j in jobs if j.seed == seed):
-            run_evaluation(cfg, job, seed_artifacts, tracking, load_splits)
+        seed_jobs = [j for j in jobs if j.seed == seed]
+        runs = [run_evaluation(cfg, job, seed_artifacts, tracking, load_splits) for job in seed_jobs]
+        ran = sum(run is not None for run in runs)
+        say(f"[seed {seed}] evaluations  {ran} run, {len(seed_jobs) - ran} already in MLflow (skipped)")
     return tracking
 
 

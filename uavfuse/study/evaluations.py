@@ -150,7 +150,7 @@ def run_evaluation(
     existing = finished_run(tracking.uri, tracking.experiment_id, identity)
     if existing:
         mark_requested(tracking.uri, existing)
-        log.info("evaluation %s exists (run %s), skipped", job, existing)
+        log.debug("evaluation %s exists (run %s), skipped", job, existing)
         return None
     splits = load_splits() if load_splits is not None else paired_splits(seed_artifacts)
     gate = load_gate(seed_artifacts.gate(job.encoding)) if job.method == "gated" else None
