@@ -157,8 +157,8 @@ class AttributeConfig:
     # target contrast factor per TC tier; the CPU demo keeps a learnable floor (the paper preset uses
     # 0.5 / 0.25 / 0.1)
     tc_contrast: dict[str, float] = field(default_factory=lambda: {"easy": 0.5, "mid": 0.3, "hard": 0.2})
-    li_gain: list[float] = _pair(0.2, 0.45)  # RGB brightness factor under low illumination
-    li_noise_std: list[float] = _pair(5.0, 10.0)  # RGB noise std under low illumination
+    li_gain: list[float] = _pair(0.12, 0.3)  # RGB brightness factor under low illumination (dusk)
+    li_noise_std: list[float] = _pair(7.0, 12.0)  # RGB noise std under low illumination
     lr_factor: float = 0.5  # LR: the target span is multiplied by this
     fm_speed: float = 0.03  # FM: centre displacement per frame / image diagonal, in some modality
     sv_ratio: float = 2.0  # SV: max / min target span over present frames, in some modality
