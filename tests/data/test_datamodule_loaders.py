@@ -1,6 +1,8 @@
 """Frame sampling, the training / validation Datasets and loaders, the stream iterator, determinism."""
 
 import dataclasses
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -290,3 +292,19 @@ def test_network_tensor_normalisation_hand_computed():
     torch.testing.assert_close(batch[1], out.flip(-1), rtol=0, atol=0)
     with pytest.raises(ValueError, match="uint8"):
         to_network_tensor(img.astype(np.float32))
+
+
+def test_the_package_exports_the_datamodule_lazily(root):
+    import uavfuse.data
+
+    light = "import sys, uavfuse.data; print(sorted({'torch', 'lightning'} & set(sys.modules)))"
+    assert (
+        subprocess.run([sys.executable, "-c", light], capture_output=True, text=True, check=True).stdout
+        == "[]\n"
+    )
+    assert uavfuse.data.StreamDataModule is StreamDataModule
+    assert uavfuse.data.StreamDataConfig is StreamDataConfig
+    dm = uavfuse.data.StreamDataModule({"root": str(root), "num_workers": 0, "cache_dir": None})
+    assert dm.config.root == str(root)
+    with pytest.raises(AttributeError, match="NoSuchThing"):
+        uavfuse.data.NoSuchThing  # noqa: B018

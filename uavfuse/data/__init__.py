@@ -3,9 +3,14 @@
 ``AntiUAVDataset(root, split)`` reads ``<root>/{train,val,test}/<sequence>/{infrared,visible}.{mp4,json}``
 (or extracted frames ``<modality>/000001.jpg ...``); see ``uavfuse.data.dataset`` for the conventions
 (per-modality labels and pixels, paired length, validation) and ``uavfuse.data.attributes`` for the
-sidecar formats. Importing this package loads NumPy and OpenCV only. The synthetic generator lives in
+sidecar formats. Importing this package loads NumPy and OpenCV only: ``StreamDataModule`` and
+``StreamDataConfig`` (the per-modality training data, ``uavfuse.data.datamodule``, which needs torch
+and Lightning) are exported lazily, on first access. The synthetic generator lives in
 ``uavfuse.data.synth``.
 """
+
+import importlib
+from typing import Any
 
 from uavfuse.data.attributes import (
     ANTIUAV410_ATT_ORDER,
@@ -38,6 +43,18 @@ from uavfuse.data.layout import (
 from uavfuse.data.video import StreamInfo, iter_frames, probe_stream
 from uavfuse.errors import DatasetError
 
+_LAZY = {"StreamDataModule": "uavfuse.data.datamodule", "StreamDataConfig": "uavfuse.data.datamodule"}
+
+
+def __getattr__(name: str) -> Any:
+    """Import a lazily exported name (:data:`_LAZY`) on first access (PEP 562)."""
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
+
+
 __all__ = [
     "ANTIUAV410_ATT_ORDER",
     "ATTRIBUTES_CSV",
@@ -53,6 +70,8 @@ __all__ = [
     "FrameCache",
     "PairingWarning",
     "Sequence",
+    "StreamDataConfig",
+    "StreamDataModule",
     "StreamInfo",
     "Track",
     "frame_filename",
