@@ -123,9 +123,10 @@ def render_visible(plan) -> Iterator[np.ndarray]:
     canvas = cloud_canvas(scene, cam, plan.n_frames, rng)
     gain = cond.li_gain if cond.li else 1.0
     std = cond.li_noise_std if cond.li else noise_std
-    colours = np.clip(np.array(_RGB_PART_SHADE)[:, None] * gray + tint, 0, 255) * gain
+    part_gray = np.full(len(_RGB_PART_SHADE), gray)
     if light:  # a white shell keeps its dark motors
-        colours[_MOTORS] = np.clip(_RGB_PART_SHADE[_MOTORS] * dark_gray + tint, 0, 255) * gain
+        part_gray[_MOTORS] = dark_gray
+    colours = np.clip(np.array(_RGB_PART_SHADE)[:, None] * part_gray[:, None] + tint, 0, 255) * gain
     bird_gray = scene.birds.gray * gain
     base, cloud_delta, occluder = _composer(layers, gain)
     has_clouds = scene.clouds.rows.size > 0
