@@ -270,3 +270,15 @@ def test_tiny_yolov5_overfits_two_images():
     assert all(math.isfinite(v) for v in losses)
     assert min(losses[-5:]) < losses[0] / 3
     assert min(boxes[-5:]) < boxes[0] / 2
+
+
+def test_a_batch_without_targets_still_backpropagates_into_the_variance_head():
+    """The Gaussian head warm-up trains the variance head alone: a batch with no assigned target (all
+    absent, or every box filtered) must give a zero loss on its graph, not a tensor autograd rejects."""
+    out = _outputs(levels=2)
+    frozen = DetectorOutput([r.detach() for r in out.raw], out.log_var, None)  # only log σ² trains
+    loss = DetectionLoss.from_model(_geometry(levels=2), components=STAGE_COMPONENTS["gaussian"])
+    total, parts = loss(frozen, torch.zeros(0, 6))
+    assert parts["var"] == 0 and parts["obj"] > 0 and total.requires_grad
+    total.backward()
+    assert all(lv.grad is not None and not lv.grad.any() for lv in out.log_var)

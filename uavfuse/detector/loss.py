@@ -19,6 +19,8 @@ that level; ``log_var`` is log σ² of those four coordinates in grid units² of
 gives input pixels², as ``postprocess`` does). The mean over all positives of all levels of
 ``gaussian_nll`` (per box: Σ over the four coordinates), gradients reaching both μ and log σ². It
 has no ½ log 2π constant and is unbounded below, so var (and the total) may be negative.
+A batch without positives gives var = 0 with a zero gradient on log σ² (kept on the graph, so
+the Gaussian head warm-up, where only the variance head trains, still takes its step).
 σ̂² normalises var_x, var_w by w² and var_y, var_h by h² with w, h in the same units, so it does not
 depend on the level or the pixel scale.
 
@@ -335,11 +337,10 @@ class DetectionLoss(nn.Module):
             "cls": self.cls_weight * lcls,
         }
         if log_var is not None:
-            nll = (
-                gaussian_nll(torch.cat(var_t), torch.cat(var_mu), torch.cat(var_lv))
-                if var_t
-                else raw[0].new_zeros(())
-            )
+            if var_t:
+                nll = gaussian_nll(torch.cat(var_t), torch.cat(var_mu), torch.cat(var_lv))
+            else:  # zero, but on the variance head's graph: its warm-up (nothing else trains) still steps
+                nll = sum(lv.float().sum() for lv in log_var) * 0.0
             parts["var"] = self.var_weight * nll
         return {k: v for k, v in parts.items() if k in on}
 
