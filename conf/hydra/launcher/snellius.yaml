@@ -1,6 +1,7 @@
 # Snellius (SURF) via hydra-submitit-launcher: one A100 per job, 18 CPUs per GPU (an H100 node gives 16:
 # use hydra/launcher=snellius_h100). Select with `hydra/launcher=snellius`; the account goes in
-# `hydra.launcher.additional_parameters.account=<project>` (or SBATCH_ACCOUNT in the environment).
+# `hydra.launcher.account=<project>` (or SBATCH_ACCOUNT in the environment; additional_parameters is an
+# empty mapping, so adding a key to it takes a `+`: `+hydra.launcher.additional_parameters.account=...`).
 # This release of the launcher has no `srun_args` / `python` keys; the environment comes from `setup`.
 # The submitting process waits for the whole array; failed tasks can still show as COMPLETED in sacct:
 # failures are in <sweep dir>/.submitit/<job>/*.err and as missing/FAILED runs in the report.
