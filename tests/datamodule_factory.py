@@ -11,6 +11,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import torch
 
 BACKGROUND = 40
 SIZES = {"infrared": (80, 64), "visible": (96, 54)}  # (W, H)
@@ -63,12 +64,10 @@ def write_dataset(root: Path) -> Path:
     return root
 
 
-def denormalise(images) -> np.ndarray:
-    """float32 [B, 3, H, W] ImageNet-normalised tensor → uint8-range float64 [B, H, W, 3]."""
-    mean = np.array([0.485, 0.456, 0.406])
-    std = np.array([0.229, 0.224, 0.225])
-    x = images.numpy().astype(np.float64).transpose(0, 2, 3, 1)
-    return (x * std + mean) * 255.0
+def to_pixels(images) -> np.ndarray:
+    """A loader's uint8 [B, 3, H, W] image tensor → float64 [B, H, W, 3] (0..255)."""
+    assert images.dtype == torch.uint8
+    return images.numpy().astype(np.float64).transpose(0, 2, 3, 1)
 
 
 def check_target_pixels(image: np.ndarray, box_xywh: np.ndarray, tol: float = 1.5) -> None:

@@ -12,7 +12,7 @@ system would) or ``batch_size`` frames per stream (batched throughput) through t
 ``decode`` (the next frame(s) of each stream the method needs, decoded from the dataset's videos by
 ``Sequence.frames``, cycling through the split's sequences in order, each stream on its own reader, so
 paired alignment is not kept, which does not change the cost), ``preprocess`` (letterbox to the stream's
-input size, ImageNet normalisation, copy to the device), ``forward`` (one network per stream, float32,
+input size, copy to the device, ImageNet normalisation there), ``forward`` (one network per stream, float32,
 optionally bf16 autocast), ``postprocess`` (``select_detection``: the selected detection, box and variances
 mapped back to original pixels) and ``fusion`` (:func:`uavfuse.fusion.methods.decide`, the code the
 evaluation runs: the streams' opinions, the method's operator, DMS selection and the output gate, vectorised
@@ -49,7 +49,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from uavfuse.data.dataset import AntiUAVDataset, check_modality
 from uavfuse.data.letterbox import letterbox
-from uavfuse.data.stream import resolve_img_size, to_network_tensor
+from uavfuse.data.stream import normalise_images, resolve_img_size, to_image_tensor
 from uavfuse.detector import YOLOv5, count_parameters, flops, resolve_device, select_detection
 from uavfuse.detector.model import NETWORK_STRIDE
 from uavfuse.detector.postprocess import FrameDetections
@@ -176,9 +176,10 @@ class NetworkInputs(NamedTuple):
 
 
 def preprocess(frames: Sequence[np.ndarray], hw: tuple[int, int], device: torch.device) -> NetworkInputs:
-    """Letterbox each H×W×3 uint8 RGB frame to ``hw`` = (H, W), normalise (ImageNet), move to ``device``."""
+    """Letterbox each H×W×3 uint8 RGB frame to ``hw`` = (H, W), move it to ``device`` and normalise it
+    there (ImageNet), as record inference does."""
     boxed = [letterbox(frame, hw, auto=False) for frame in frames]
-    images = to_network_tensor(np.stack([b[0] for b in boxed])).to(device)
+    images = normalise_images(to_image_tensor(np.stack([b[0] for b in boxed])).to(device))
     ratio = torch.tensor([b[1] for b in boxed], dtype=torch.float32, device=device)
     pad = torch.tensor([b[2] for b in boxed], dtype=torch.float32, device=device)
     shapes = {frame.shape[:2] for frame in frames}

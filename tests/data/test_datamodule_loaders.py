@@ -11,8 +11,8 @@ from datamodule_factory import (
     SIZES,
     SPLIT_LENGTHS,
     check_target_pixels,
-    denormalise,
     label_of,
+    to_pixels,
     write_dataset,
 )
 from omegaconf import OmegaConf
@@ -22,7 +22,7 @@ from uavfuse.data import AntiUAVDataset
 from uavfuse.data.datamodule import SeededSampler, StreamDataConfig, StreamDataModule, as_stream_config
 from uavfuse.data.letterbox import scale_boxes_to_input, scale_boxes_to_original
 from uavfuse.data.sampling import build_frame_index, sampled_frames
-from uavfuse.data.stream import iter_split_batches, to_network_tensor
+from uavfuse.data.stream import iter_split_batches, normalise_images, to_image_tensor
 from uavfuse.errors import ConfigError
 
 NO_AUGMENT = dict(hsv_h=0.0, hsv_s=0.0, hsv_v=0.0, translate=0.0, scale=0.0, fliplr=0.0)
@@ -120,10 +120,10 @@ def test_train_targets_match_letterboxed_labels_without_augmentation(root, tmp_p
     rows, seen = [], 0
     for batch in all_batches(dm.train_dataloader()):
         images, targets, meta = batch["images"], batch["targets"], batch["meta"]
-        assert images.dtype == torch.float32 and images.shape[1:] == (3, 64, 64)
+        assert images.dtype == torch.uint8 and images.shape[1:] == (3, 64, 64)
         assert targets.dtype == torch.float32 and targets.shape[1] == 6
         assert (targets[:, 1] == 0).all()
-        pixels = denormalise(images)
+        pixels = to_pixels(images)
         for i, (name, t) in enumerate(zip(meta["sequence"], meta["frame"], strict=True)):
             exist, (x, y, w, h) = label_of(int(t), SIZES["visible"])
             mine = targets[targets[:, 0] == i, 2:]
@@ -148,7 +148,7 @@ def test_train_augmentation_and_crop_keep_targets_on_the_drone(root, tmp_path):
     for epoch in range(3):
         dm.train_dataloader().sampler.set_epoch(epoch)
         for batch in all_batches(dm.train_dataloader()):
-            pixels = denormalise(batch["images"])
+            pixels = to_pixels(batch["images"])
             assert pixels.shape[1:] == (32, 32, 3)
             for image_index, _, cx, cy, w, h in batch["targets"].numpy():
                 assert w >= 2 and h >= 2 and 0 <= cx - w / 2 and cx + w / 2 <= 32 and cy + h / 2 <= 32
@@ -196,10 +196,10 @@ def test_stream_covers_every_frame_once_in_order(root):
     assert list(zip(names, frames.tolist(), strict=True)) == expected
     assert [len(b["meta"]["frame"]) for b in batches] == [3, 3, 3, 1]
     images = torch.cat([b["images"] for b in batches])
-    assert images.shape == (10, 3, 64, 80) and images.dtype == torch.float32
-    # the same frames as sequential decoding + letterbox + normalisation (IR 80x64 is already the input size)
+    assert images.shape == (10, 3, 64, 80) and images.dtype == torch.uint8
+    # the same frames as sequential decoding + letterbox (IR 80x64 is already the input size)
     first = next(ds[0].frames("infrared", 0, 1))
-    torch.testing.assert_close(images[0], to_network_tensor(first), rtol=0, atol=0)
+    torch.testing.assert_close(images[0], to_image_tensor(first), rtol=0, atol=0)
     exist = np.concatenate([b["meta"]["gt_exist"] for b in batches])
     np.testing.assert_array_equal(exist, [label_of(t, SIZES["infrared"])[0] for _, t in expected])
 
@@ -254,8 +254,10 @@ def test_seed_fixes_order_and_augmentation(root, tmp_path):
 
 def test_frame_cache_built_once_per_root(root, tmp_path):
     dm = module(root, tmp_path, modality="infrared", img_size=None)
-    folders = sorted(p for p in tmp_path.glob("*/train/*/infrared") if p.is_dir())
+    folders = sorted(p for p in tmp_path.glob("*/512x640/train/*/infrared") if p.is_dir())
     assert [p.parent.name for p in folders] == ["seq_a", "seq_b"]
+    stored = dm.frame_cache().read(dm.train_set.reader.dataset[0], "infrared", 0)
+    assert stored.shape == (64, 80, 3)  # the 512x640 input enlarges 80x64 frames: stored at their own size
     assert len(list(folders[0].glob("*.jpg"))) == 12
     stamp = (folders[0] / "000001.jpg").stat().st_mtime_ns
     module(root, tmp_path, modality="infrared", img_size=None)
@@ -276,9 +278,11 @@ def test_worker_loader_matches_main_process(root, tmp_path):
         assert a["meta"]["sequence"] == b["meta"]["sequence"]
 
 
-def test_network_tensor_normalisation_hand_computed():
+def test_network_input_normalisation_hand_computed():
     img = np.array([[[255, 0, 128], [0, 255, 51]]], dtype=np.uint8)  # [1, 2, 3]
-    out = to_network_tensor(img)
+    chw = to_image_tensor(img)
+    assert chw.dtype == torch.uint8 and chw.shape == (3, 1, 2) and chw.is_contiguous()
+    out = normalise_images(chw)
     assert out.dtype == torch.float32 and out.shape == (3, 1, 2)
     expected = [
         [[(1 - 0.485) / 0.229, (0 - 0.485) / 0.229]],
@@ -286,12 +290,14 @@ def test_network_tensor_normalisation_hand_computed():
         [[(128 / 255 - 0.406) / 0.225, (0.2 - 0.406) / 0.225]],
     ]
     np.testing.assert_allclose(out.numpy(), expected, rtol=1e-6, atol=1e-6)
-    batch = to_network_tensor(np.stack([img, img[:, ::-1]]))
+    batch = normalise_images(to_image_tensor(np.stack([img, img[:, ::-1]])))
     assert batch.shape == (2, 3, 1, 2)
     torch.testing.assert_close(batch[0], out, rtol=0, atol=0)
     torch.testing.assert_close(batch[1], out.flip(-1), rtol=0, atol=0)
     with pytest.raises(ValueError, match="uint8"):
-        to_network_tensor(img.astype(np.float32))
+        to_image_tensor(img.astype(np.float32))
+    with pytest.raises(ValueError, match="uint8"):
+        normalise_images(out)
 
 
 def test_the_package_exports_the_datamodule_lazily(root):

@@ -99,7 +99,7 @@ class _Probe(L.LightningModule):
 
     def training_step(self, batch, batch_idx):
         self.seen["train"].append((batch["images"].shape, batch["targets"].shape[1], batch["meta"]["frame"]))
-        return self.layer(batch["images"].mean(dim=(2, 3))).mean()
+        return self.layer(batch["images"].float().mean(dim=(2, 3))).mean()
 
     def validation_step(self, batch, batch_idx):
         meta = batch["meta"]

@@ -10,7 +10,7 @@ from split_factory import SIZES, write_tiny_split
 
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.letterbox import scale_boxes_to_original
-from uavfuse.data.stream import iter_split_batches
+from uavfuse.data.stream import iter_split_batches, normalise_images
 from uavfuse.detector import YOLOv5
 from uavfuse.detector.postprocess import select_detection
 from uavfuse.errors import ConfigError
@@ -76,7 +76,7 @@ def test_records_match_the_detector_frame_by_frame(setup):
     with torch.inference_mode():
         for batch in iter_split_batches(dataset, "visible", img_size=(64, 64), batch_size=32):
             meta = batch["meta"]
-            images = batch["images"].contiguous(memory_format=torch.channels_last)
+            images = normalise_images(batch["images"]).contiguous(memory_format=torch.channels_last)
             parts.append((select_detection(model(images), model, conf_thres=0.25), meta))
     frames, meta = parts[0]
     assert frames.detected.all() and rec["detected"].all()

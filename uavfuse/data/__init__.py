@@ -3,7 +3,8 @@
 ``AntiUAVDataset(root, split)`` reads ``<root>/{train,val,test}/<sequence>/{infrared,visible}.{mp4,json}``
 (or extracted frames ``<modality>/000001.jpg ...``); see ``uavfuse.data.dataset`` for the conventions
 (per-modality labels and pixels, paired length, validation) and ``uavfuse.data.attributes`` for the
-sidecar formats. Importing this package loads NumPy and OpenCV only: ``StreamDataModule`` and
+sidecar formats. Importing this package loads NumPy and OpenCV only: ``FrameCache`` (which resizes
+with the letterbox of ``uavfuse.data.letterbox``, a torch module), ``StreamDataModule`` and
 ``StreamDataConfig`` (the per-modality training data, ``uavfuse.data.datamodule``, which needs torch
 and Lightning) are exported lazily, on first access. The synthetic generator lives in
 ``uavfuse.data.synth``.
@@ -28,7 +29,6 @@ from uavfuse.data.dataset import (
     Sequence,
     Track,
 )
-from uavfuse.data.frame_cache import FrameCache
 from uavfuse.data.labels import read_labels
 from uavfuse.data.layout import (
     ATT_DIR,
@@ -43,7 +43,11 @@ from uavfuse.data.layout import (
 from uavfuse.data.video import StreamInfo, iter_frames, probe_stream
 from uavfuse.errors import DatasetError
 
-_LAZY = {"StreamDataModule": "uavfuse.data.datamodule", "StreamDataConfig": "uavfuse.data.datamodule"}
+_LAZY = {
+    "FrameCache": "uavfuse.data.frame_cache",
+    "StreamDataModule": "uavfuse.data.datamodule",
+    "StreamDataConfig": "uavfuse.data.datamodule",
+}
 
 
 def __getattr__(name: str) -> Any:

@@ -4,13 +4,13 @@ One sample = one frame of one modality (DESIGN.md §3, §8):
 
 - train: frame → letterbox to ``img_size`` (H, W) → ``uavfuse.data.augment.augment_train`` (random
   scale/translate, optional ``train_crop`` × ``train_crop`` window placed around the target with
-  probability ``crop_target_prob``, left-right flip, HSV jitter, box clip/filter) → ImageNet
-  normalisation → float32 [3, h, w].
+  probability ``crop_target_prob``, left-right flip, HSV jitter, box clip/filter) → uint8 [3, h, w]
+  (the stage normalises the batch on its device, ``uavfuse.data.stream.normalise_images``).
 - val / test: the full letterboxed frame, no augmentation, with the per-image meta of
   ``uavfuse.data.stream`` (sequence, frame, original size, ratio, pad, GT exist and GT box in original
   pixels) for the exact inverse mapping and scoring.
 
-Batches (``collate_frames``): ``images`` float32 [B, 3, h, w]; ``targets`` float32 [M, 6] =
+Batches (``collate_frames``): ``images`` uint8 [B, 3, h, w]; ``targets`` float32 [M, 6] =
 (image index in batch, class 0, cx, cy, w, h) in network-input pixels after letterbox/augment/crop — a
 frame whose target is absent, or whose box keeps < 40 % of its area or a side < 2 px inside the
 image, adds no row (label boxes are first clipped to the original frame, so the 40 % refer to the
@@ -18,12 +18,13 @@ visible part of the labelled box); ``meta``: dict of per-image NumPy columns / l
 ``sequence`` and ``frame``, since crops and affine maps make ratio/pad meaningless there).
 
 Sampling: ``uavfuse.data.sampling`` (``frame_stride`` and ``max_frames_per_sequence``, the same rule on
-every split). Frames are read from a ``FrameCache`` (JPEGs) under
-``<cache_dir>/<sha256(resolved dataset root)[:16]>/``, one folder per dataset root as ``FrameCache``
-requires (its entries are keyed by split and sequence name and validated against the source video's
-path, size and mtime, so reruns reuse them and a changed video is re-extracted); ``setup`` extracts the
-configured modality of every sampled sequence once, in the main process. ``cache_dir=None`` decodes from
-the video per access (slow seeks; for tests and small data).
+every split). Frames are read from a ``FrameCache`` (JPEGs stored at their letterboxed size for
+``img_size``, so a loader decodes network-resolution frames and only pads them) under
+``<cache_dir>/<sha256(resolved dataset root)[:16]>/<H>x<W>/``, one folder per dataset root as
+``FrameCache`` requires (its entries are keyed by split and sequence name and validated against the
+source video's path, size and mtime, so reruns reuse them and a changed video is re-extracted); ``setup``
+extracts the configured modality of every sampled sequence once, in the main process.
+``cache_dir=None`` decodes from the video per access (slow seeks; for tests and small data).
 
 Determinism: ``SeededSampler`` draws, per epoch, a permutation and one augmentation seed per sample
 from ``numpy.random.default_rng([seed, epoch])``; a sample's augmentation uses only its own seed, so a
@@ -56,9 +57,9 @@ from uavfuse.data.augment import AugmentParams, augment_train, clip_and_filter
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.frame_cache import FrameCache
 from uavfuse.data.layout import MODALITIES
-from uavfuse.data.letterbox import letterbox, scale_boxes_to_input
+from uavfuse.data.letterbox import letterbox, letterbox_geometry, scale_boxes_to_input
 from uavfuse.data.sampling import FrameIndex, build_frame_index
-from uavfuse.data.stream import resolve_img_size, to_network_tensor
+from uavfuse.data.stream import resolve_img_size, to_image_tensor
 from uavfuse.errors import ConfigError
 
 # OpenCV's own thread pool does not survive fork(): a DataLoader worker forked after OpenCV ran in the
@@ -168,17 +169,26 @@ def as_stream_config(config: StreamDataConfig | DictConfig | Mapping[str, Any]) 
 
 
 class FrameReader:
-    """Random access to frame ``t`` of ``modality`` of sequence position ``s`` of a split (picklable)."""
+    """Frame ``t`` of ``modality`` of sequence position ``s`` of a split, letterboxed to ``img_size``
+    (picklable). With a cache (built for the same ``img_size``) it reads the stored frame, already at
+    its letterboxed size, and only pads it; without one it decodes from the video and letterboxes."""
 
-    def __init__(self, dataset: AntiUAVDataset, modality: str, cache: FrameCache | None):
-        self.dataset, self.modality, self.cache = dataset, modality, cache
+    def __init__(
+        self, dataset: AntiUAVDataset, modality: str, img_size: tuple[int, int], cache: FrameCache | None
+    ):
+        if cache is not None and cache.img_size not in (None, tuple(img_size)):
+            raise ValueError(f"frame cache holds {cache.resolution} frames, the reader needs {img_size}")
+        self.dataset, self.modality, self.img_size, self.cache = dataset, modality, tuple(img_size), cache
 
-    def read(self, seq_pos: int, frame: int) -> np.ndarray:
-        """H×W×3 uint8 RGB."""
+    def read(self, seq_pos: int, frame: int) -> tuple[np.ndarray, tuple[float, float], tuple[int, int]]:
+        """(uint8 RGB [H, W, 3] letterboxed image, ratio (r_w, r_h), pad (left, top)): ratio and pad map
+        the original frame's pixels into the image, as :func:`~uavfuse.data.letterbox.letterbox`."""
         seq = self.dataset[seq_pos]
-        if self.cache is not None:
-            return self.cache.read(seq, self.modality, frame)
-        return next(iter(seq.frames(self.modality, frame, frame + 1)))
+        if self.cache is None:
+            return letterbox(next(iter(seq.frames(self.modality, frame, frame + 1))), self.img_size)
+        img, _, _ = letterbox(self.cache.read(seq, self.modality, frame), self.img_size)
+        geometry = letterbox_geometry(seq.track(self.modality).stream.frame_size, self.img_size)
+        return img, geometry.ratio, geometry.pad
 
 
 def _label_boxes(index: FrameIndex, i: int) -> np.ndarray:
@@ -210,7 +220,7 @@ class TrainFrameDataset(Dataset):
     """Augmented training samples of a ``FrameIndex``.
 
     Item key: ``(i, draw_seed)`` from ``SeededSampler`` (augmentation seeded by ``draw_seed``) or a plain
-    ``i`` (seeded by ``[seed, i]``). Item: ``{"image": float32 [3, h, w], "targets": float32 [n, 5]
+    ``i`` (seeded by ``[seed, i]``). Item: ``{"image": uint8 [3, h, w], "targets": float32 [n, 5]
     (class, cx, cy, w, h), "meta": {"sequence", "frame"}}``.
     """
 
@@ -231,11 +241,11 @@ class TrainFrameDataset(Dataset):
         i, draw = key if isinstance(key, tuple) else (key, None)
         rng = np.random.default_rng([self.seed, i] if draw is None else draw)
         frame = int(self.index.frame[i])
-        img, ratio, pad = letterbox(self.reader.read(int(self.index.seq[i]), frame), self.img_size)
+        img, ratio, pad = self.reader.read(int(self.index.seq[i]), frame)
         boxes = scale_boxes_to_input(_label_boxes(self.index, i), ratio, pad)
         img, boxes = augment_train(img, boxes, self.params, rng)
         return {
-            "image": to_network_tensor(img),
+            "image": to_image_tensor(img),
             "targets": _target_rows(boxes),
             "meta": {"sequence": self.index.names[self.index.seq[i]], "frame": frame},
         }
@@ -244,7 +254,7 @@ class TrainFrameDataset(Dataset):
 class FullFrameDataset(Dataset):
     """Un-augmented full letterboxed frames of a ``FrameIndex`` with scoring meta (``uavfuse.data.stream``).
 
-    Item: ``{"image": float32 [3, H, W], "targets": float32 [n, 5], "meta": {...}}``; targets are the
+    Item: ``{"image": uint8 [3, H, W], "targets": float32 [n, 5], "meta": {...}}``; targets are the
     label clipped to the frame and filtered as in training (``min_side``, ``min_area_frac``).
     """
 
@@ -264,17 +274,16 @@ class FullFrameDataset(Dataset):
 
     def __getitem__(self, i: int) -> dict:
         frame = int(self.index.frame[i])
-        raw = self.reader.read(int(self.index.seq[i]), frame)
-        img, ratio, pad = letterbox(raw, self.img_size)
+        img, ratio, pad = self.reader.read(int(self.index.seq[i]), frame)
         boxes = scale_boxes_to_input(_label_boxes(self.index, i), ratio, pad)
         boxes = clip_and_filter(boxes, self.img_size, self.min_side, self.min_area_frac)
         return {
-            "image": to_network_tensor(img),
+            "image": to_image_tensor(img),
             "targets": _target_rows(boxes),
             "meta": {
                 "sequence": self.index.names[self.index.seq[i]],
                 "frame": frame,
-                "orig_size": raw.shape[1::-1],
+                "orig_size": self.index.frame_size[self.index.seq[i]],
                 "ratio": ratio,
                 "pad": pad,
                 "gt_exist": bool(self.index.exist[i]),
@@ -380,7 +389,8 @@ class StreamDataModule(L.LightningDataModule):
         root_key = hashlib.sha256(str(Path(self.config.root).expanduser().resolve()).encode()).hexdigest()[
             :16
         ]
-        return FrameCache(Path(self.config.cache_dir).expanduser() / root_key, self.config.jpeg_quality)
+        cache_root = Path(self.config.cache_dir).expanduser() / root_key
+        return FrameCache(cache_root, self.config.jpeg_quality, self.img_size)
 
     def _index(self, split: str) -> tuple[FrameIndex, FrameReader]:
         cfg = self.config
@@ -400,7 +410,7 @@ class StreamDataModule(L.LightningDataModule):
                     for seq in pending:
                         cache.materialise(seq, cfg.modality)
                         progress.advance()
-        return index, FrameReader(dataset, cfg.modality, cache)
+        return index, FrameReader(dataset, cfg.modality, self.img_size, cache)
 
     def _full_frames(self, split: str) -> FullFrameDataset:
         index, reader = self._index(split)
@@ -424,11 +434,7 @@ class StreamDataModule(L.LightningDataModule):
         if self.train_set is None:
             self.setup("fit")
         index = self.train_set.index
-        ratios = np.empty((len(index.names), 2))
-        for size in np.unique(index.frame_size, axis=0):
-            width, height = (int(v) for v in size)
-            _, ratio, _ = letterbox(np.zeros((height, width, 3), np.uint8), self.img_size)
-            ratios[(index.frame_size == size).all(axis=1)] = ratio
+        ratios = np.array([letterbox_geometry(size, self.img_size).ratio for size in index.frame_size])
         present = index.exist
         x, y, w, h = index.boxes[present].T
         width, height = index.frame_size[index.seq[present]].T

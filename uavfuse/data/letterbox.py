@@ -15,6 +15,7 @@ Coordinates: continuous pixel coordinates, x right, y down, origin at the top-le
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -23,7 +24,65 @@ from torch import Tensor
 
 from uavfuse.errors import DatasetError
 
-__all__ = ["letterbox", "scale_boxes_to_input", "scale_boxes_to_original", "scale_variances_to_original"]
+__all__ = [
+    "LetterboxGeometry",
+    "letterbox",
+    "letterbox_geometry",
+    "resize_to_fit",
+    "scale_boxes_to_input",
+    "scale_boxes_to_original",
+    "scale_variances_to_original",
+]
+
+
+class LetterboxGeometry(NamedTuple):
+    """Where a W×H frame lands in the network input: ``size`` (w, h) of the resized frame, ``ratio``
+    (w / W, h / H), ``pad`` (left, top) and ``border`` (total padding along x, y) in input pixels."""
+
+    size: tuple[int, int]
+    ratio: tuple[float, float]
+    pad: tuple[int, int]
+    border: tuple[int, int]
+
+
+def letterbox_geometry(
+    frame_wh: tuple[int, int], new_shape: int | tuple[int, int], stride: int = 32, auto: bool = False
+) -> LetterboxGeometry:
+    """The geometry :func:`letterbox` applies to a frame of ``frame_wh`` = (W, H) for ``new_shape``
+    (H', W'): r = min(H'/H, W'/W), size = (round(W·r), round(H·r)) (at least 1), the padding split
+    evenly (the odd pixel right / bottom); ``auto`` pads only up to the next multiple of ``stride``."""
+    width, height = (int(v) for v in frame_wh)
+    if height <= 0 or width <= 0:
+        raise DatasetError(f"letterbox got an empty image of size {width}x{height}")
+    out_h, out_w = (new_shape, new_shape) if isinstance(new_shape, int) else new_shape
+    if out_h <= 0 or out_w <= 0:
+        raise ValueError(f"letterbox new_shape must be positive, got {new_shape}")
+    r = min(out_h / height, out_w / width)
+    new_w, new_h = max(1, round(width * r)), max(1, round(height * r))
+    pad_w, pad_h = out_w - new_w, out_h - new_h
+    if auto:
+        pad_w, pad_h = pad_w % stride, pad_h % stride
+    return LetterboxGeometry(
+        (new_w, new_h), (new_w / width, new_h / height), (pad_w // 2, pad_h // 2), (pad_w, pad_h)
+    )
+
+
+def _check_image(img: np.ndarray) -> None:
+    if not isinstance(img, np.ndarray) or img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        desc = (
+            f"{img.dtype} array of shape {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
+        )
+        raise DatasetError(f"letterbox needs an H×W×3 uint8 image, got a {desc}")
+
+
+def resize_to_fit(img: np.ndarray, new_shape: int | tuple[int, int]) -> np.ndarray:
+    """The resize step of :func:`letterbox` alone: ``img`` (H×W×3 uint8) scaled to the geometry's
+    ``size`` (cv2.INTER_LINEAR; the array itself when the size is unchanged), unpadded."""
+    _check_image(img)
+    new_w, new_h = letterbox_geometry(img.shape[1::-1], new_shape).size
+    if (new_w, new_h) == img.shape[1::-1]:
+        return img
+    return cv2.resize(img, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
 
 
 def letterbox(
@@ -39,30 +98,16 @@ def letterbox(
     smaller than ``new_shape``. Returns (image uint8 [H', W', 3], ratio (r_w, r_h), pad (left, top)).
     Resizing uses cv2.INTER_LINEAR; no resize happens when the size is unchanged.
     """
-    if not isinstance(img, np.ndarray) or img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
-        desc = (
-            f"{img.dtype} array of shape {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
-        )
-        raise DatasetError(f"letterbox needs an H×W×3 uint8 image, got a {desc}")
-    height, width = img.shape[:2]
-    if height == 0 or width == 0:
-        raise DatasetError(f"letterbox got an empty image of shape {img.shape}")
-    out_h, out_w = (new_shape, new_shape) if isinstance(new_shape, int) else new_shape
-    if out_h <= 0 or out_w <= 0:
-        raise ValueError(f"letterbox new_shape must be positive, got {new_shape}")
-    r = min(out_h / height, out_w / width)
-    new_w, new_h = max(1, round(width * r)), max(1, round(height * r))
-    pad_w, pad_h = out_w - new_w, out_h - new_h
-    if auto:
-        pad_w, pad_h = pad_w % stride, pad_h % stride
-    if (new_w, new_h) != (width, height):
-        img = cv2.resize(img, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
-    left, top = pad_w // 2, pad_h // 2
+    _check_image(img)
+    geometry = letterbox_geometry(img.shape[1::-1], new_shape, stride, auto)
+    if geometry.size != img.shape[1::-1]:
+        img = cv2.resize(img, geometry.size, interpolation=cv2.INTER_LINEAR)
+    (left, top), (pad_w, pad_h) = geometry.pad, geometry.border
     fill = (color,) * 3 if isinstance(color, int) else tuple(color)
     img = cv2.copyMakeBorder(
         img, top, pad_h - top, left, pad_w - left, cv2.BORDER_CONSTANT, value=tuple(int(c) for c in fill)
     )
-    return img, (new_w / width, new_h / height), (left, top)
+    return img, geometry.ratio, geometry.pad
 
 
 def _as_pairs(value: Sequence[float] | Tensor | np.ndarray, like: Tensor) -> tuple[Tensor, Tensor]:

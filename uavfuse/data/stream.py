@@ -2,11 +2,13 @@
 
 Preprocessing (shared with the training/validation loaders in ``uavfuse.data.datamodule``): a frame
 (H×W×3 uint8 RGB) is letterboxed to the modality's input size (``uavfuse.data.letterbox``,
-grey 114 padding), then ``(x / 255 − mean) / std`` with the ImageNet statistics, channels first:
-float32 [3, H', W'].
+grey 114 padding) and moved channels first (:func:`to_image_tensor`, uint8 [3, H', W']); the consumer
+normalises the batch on its device (:func:`normalise_images`: ``(x / 255 − mean) / std`` with the
+ImageNet statistics, float32), as the reference YOLOv5 does: uint8 batches are a quarter of the bytes
+to collate, pass between processes and copy to a GPU.
 
 Batch format (``iter_split_batches`` and the validation loader): a dict with
-``images`` float32 [B, 3, H', W'] and ``meta``, a dict of per-image columns:
+``images`` uint8 [B, 3, H', W'] and ``meta``, a dict of per-image columns:
 
 - ``sequence``: list[str] of sequence names; ``frame``: int64[B] paired frame index;
 - ``orig_size``: int64[B, 2] ``(W, H)`` of the original frame;
@@ -37,8 +39,9 @@ __all__ = [
     "IMAGENET_MEAN",
     "IMAGENET_STD",
     "iter_split_batches",
+    "normalise_images",
     "resolve_img_size",
-    "to_network_tensor",
+    "to_image_tensor",
 ]
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -47,8 +50,10 @@ DEFAULT_IMG_SIZE = {"infrared": (512, 640), "visible": (640, 640)}
 """Network input (H, W) per modality (DESIGN.md §3): thermal native 640×512, RGB resized to 640×640."""
 
 # (x / 255 - mean) / std = x * _SCALE - _OFFSET, per channel, computed in float64 and stored as float32
-_SCALE = (1.0 / (255.0 * np.asarray(IMAGENET_STD))).astype(np.float32)[:, None, None]
-_OFFSET = (np.asarray(IMAGENET_MEAN) / np.asarray(IMAGENET_STD)).astype(np.float32)[:, None, None]
+_SCALE = torch.tensor(1.0 / (255.0 * np.asarray(IMAGENET_STD)), dtype=torch.float32)[:, None, None]
+_OFFSET = torch.tensor(np.asarray(IMAGENET_MEAN) / np.asarray(IMAGENET_STD), dtype=torch.float32)[
+    :, None, None
+]
 
 
 def resolve_img_size(modality: str, img_size: tuple[int, int] | list[int] | None) -> tuple[int, int]:
@@ -64,18 +69,20 @@ def resolve_img_size(modality: str, img_size: tuple[int, int] | list[int] | None
     return int(values[0]), int(values[1])
 
 
-def to_network_tensor(images: np.ndarray) -> torch.Tensor:
-    """uint8 RGB [H, W, 3] or [B, H, W, 3] → ImageNet-normalised float32 [3, H, W] or [B, 3, H, W].
-
-    In NumPy: channels are moved first while still uint8, then converted and scaled in place, which is
-    several times faster on a CPU than the same element-wise ops on a channels-last torch view.
-    """
+def to_image_tensor(images: np.ndarray) -> torch.Tensor:
+    """uint8 RGB [H, W, 3] or [B, H, W, 3] → uint8 [3, H, W] or [B, 3, H, W] (channels first, contiguous)."""
     if images.dtype != np.uint8 or images.ndim not in (3, 4) or images.shape[-1] != 3:
         raise ValueError(f"expected uint8 [..., H, W, 3] images, got {images.dtype} {images.shape}")
-    x = np.ascontiguousarray(np.moveaxis(images, -1, -3)).astype(np.float32)
-    x *= _SCALE
-    x -= _OFFSET
-    return torch.from_numpy(x)
+    return torch.from_numpy(np.ascontiguousarray(np.moveaxis(images, -1, -3)))
+
+
+def normalise_images(images: torch.Tensor) -> torch.Tensor:
+    """uint8 RGB [..., 3, H, W] → the network input: ImageNet-normalised float32, on the same device."""
+    if images.dtype != torch.uint8 or images.ndim < 3 or images.shape[-3] != 3:
+        raise ValueError(f"expected uint8 [..., 3, H, W] images, got {images.dtype} {tuple(images.shape)}")
+    x = images.float()
+    x.mul_(_SCALE.to(x.device))
+    return x.sub_(_OFFSET.to(x.device))
 
 
 def iter_split_batches(
@@ -105,7 +112,7 @@ def iter_split_batches(
         count = len(rows)
         names, frames, sizes, ratios, pads, exist, boxes = zip(*rows, strict=True)
         batch = {
-            "images": to_network_tensor(buffer[:count]),
+            "images": to_image_tensor(buffer[:count]),
             "meta": {
                 "sequence": list(names),
                 "frame": np.asarray(frames, dtype=np.int64),

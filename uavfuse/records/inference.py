@@ -19,7 +19,7 @@ import torch
 from uavfuse.console import Progress
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import sampled_frames
-from uavfuse.data.stream import iter_split_batches
+from uavfuse.data.stream import iter_split_batches, normalise_images
 from uavfuse.detector import detect_frames
 from uavfuse.records.schema import ATTRIBUTES
 
@@ -63,7 +63,8 @@ def predict_split(
             dataset, modality, img_size=img_size, batch_size=batch_size, frame_stride=frame_stride
         ):
             meta = batch["meta"]
-            frames, box = detect_frames(model, batch["images"].to(device), meta, conf_thres)
+            images = normalise_images(batch["images"].to(device))
+            frames, box = detect_frames(model, images, meta, conf_thres)
             det = frames.detected.cpu().numpy()
             f64 = {
                 name: getattr(frames, name).double().cpu().numpy()
