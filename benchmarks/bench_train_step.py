@@ -42,7 +42,6 @@ from lightning.pytorch.callbacks import Callback
 from torch.utils.data import DataLoader
 
 from uavfuse.config import register_configs
-from uavfuse.data.stream import normalise_images
 from uavfuse.detector.precision import CPUINFO, cpu_flags
 from uavfuse.stages.baseline import BaselineStage
 from uavfuse.stages.progress import StageProgress
@@ -93,12 +92,11 @@ def demo_settings(mlflow_uri: str | None) -> training.Settings:
 
 
 def make_batch(settings: training.Settings, seed: int = 0) -> dict[str, torch.Tensor]:
-    """``batch_size`` random crop-sized uint8 images (as the loader yields them) with one 6-30 px box each
-    (image, class, cx, cy, w, h)."""
+    """``batch_size`` random crop-sized images with one 6-30 px box each (image, class, cx, cy, w, h)."""
     g = torch.Generator().manual_seed(seed)
     n = settings.train.baseline.batch_size
     size = settings.data.train_crop
-    images = torch.randint(0, 256, (n, 3, size, size), generator=g, dtype=torch.uint8)
+    images = torch.rand(n, 3, size, size, generator=g)
     wh = 6 + 24 * torch.rand(n, 2, generator=g)
     centre = wh / 2 + (size - wh) * torch.rand(n, 2, generator=g)
     targets = torch.cat((torch.arange(n)[:, None], torch.zeros(n, 1), centre, wh), dim=1)
@@ -119,12 +117,12 @@ def bare_loop(
     ema.module.to(memory_format=torch.channels_last)
     optimizer = stage.configure_optimizers()
     params = [p for group in optimizer.param_groups for p in group["params"]]
+    images = batch["images"].contiguous(memory_format=torch.channels_last)
     amp = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else nullcontext()
     marks = []
     for step in range(steps):
         marks.append(clocks())
         stage.schedule.apply(optimizer, step)
-        images = normalise_images(batch["images"]).contiguous(memory_format=torch.channels_last)
         with amp:
             out = model(images)
             seed = stage.seed * 1_000_003 + step * 7919 + step  # batch_idx = step: one epoch

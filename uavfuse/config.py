@@ -49,9 +49,11 @@ class ModelConfig:
 class TrainConfig:
     """Training recipe of every stage (``conf/train``), by default the study's (DESIGN.md §3; the
     baseline accumulates 4 batches of 16, YOLOv5's nominal batch 64); ``precision`` is Lightning's
-    (:data:`~uavfuse.detector.precision.PRECISIONS`) or ``auto``, decided at runtime."""
+    (:data:`~uavfuse.detector.precision.PRECISIONS`) or ``auto``, decided at runtime: mixed precision on
+    a GPU (bf16 where supported, else fp16, as the reference YOLOv5 trains with AMP), on a CPU bf16 only
+    where AMX makes it faster (:mod:`uavfuse.detector.precision`); the heads and losses stay fp32."""
 
-    precision: str = "32-true"
+    precision: str = "auto"
     baseline: DetectorStageConfig = field(default_factory=lambda: DetectorStageConfig(accumulate=4))
     gaussian: GaussianConfig = field(default_factory=GaussianConfig)
     evidential: EvidentialConfig = field(default_factory=EvidentialConfig)

@@ -4,14 +4,13 @@
 # study's records evaluate every stream on val and test). Budgets are optimizer steps (the visible
 # stream's larger one is in experiment default's stream_overrides), sized so the main job (3 seeds x 2
 # streams, two single-threaded streams at a time) fits 30 minutes on a 2-core CPU: 2-7 steps/s per
-# stream for YOLOv5n-P34 on 96-px crops, fp32 channels-last, depending on the CPU. Precision `auto`:
+# stream for YOLOv5n-P34 on 96-px crops, fp32 channels-last, depending on the CPU. Precision `auto` (the
+# schema's and paper's):
 # bf16 autocast where the CPU has AMX (amx_bf16) and a short measurement finds it faster (~3x there),
 # else fp32 (an AVX2 CPU emulates bf16: 1.4x slower than fp32); the choice enters the artifact key.
 defaults:
   - paper
   - _self_
-
-precision: auto
 
 baseline:
   epochs: null

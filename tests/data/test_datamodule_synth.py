@@ -98,10 +98,12 @@ class _Probe(L.LightningModule):
         self.seen: dict[str, list] = {"train": [], "val": []}
 
     def training_step(self, batch, batch_idx):
+        assert batch["images"].dtype == torch.float32  # normalised by the datamodule after the transfer
         self.seen["train"].append((batch["images"].shape, batch["targets"].shape[1], batch["meta"]["frame"]))
-        return self.layer(batch["images"].float().mean(dim=(2, 3))).mean()
+        return self.layer(batch["images"].mean(dim=(2, 3))).mean()
 
     def validation_step(self, batch, batch_idx):
+        assert batch["images"].dtype == torch.float32 and batch["images"].min() < 0  # ImageNet-normalised
         meta = batch["meta"]
         assert isinstance(meta["ratio"], np.ndarray) and meta["ratio"].dtype == np.float64
         self.seen["val"].append(list(meta["sequence"]))

@@ -11,7 +11,6 @@ from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.loggers import CSVLogger
 from torch.utils.data import DataLoader
 
-from uavfuse.data.stream import normalise_images
 from uavfuse.detector import YOLOv5
 from uavfuse.errors import ConfigError
 from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
@@ -29,8 +28,7 @@ TARGETS = torch.tensor(
 
 def loader(n: int = 8) -> DataLoader:
     g = torch.Generator().manual_seed(0)
-    images = [torch.randint(0, 256, (4, 3, 64, 64), generator=g, dtype=torch.uint8) for _ in range(n)]
-    batches = [{"images": batch, "targets": TARGETS} for batch in images]
+    batches = [{"images": torch.randn(4, 3, 64, 64, generator=g), "targets": TARGETS} for _ in range(n)]
     return DataLoader(batches, batch_size=None)
 
 
@@ -165,7 +163,7 @@ def test_a_fit_is_the_bare_recipe_bit_for_bit(tmp_path):
     params = [p for group in optimizer.param_groups for p in group["params"]]
     for step, batch in zip(range(6), loader(), strict=False):
         ref.schedule.apply(optimizer, step)
-        out = model(normalise_images(batch["images"]).contiguous(memory_format=torch.channels_last))
+        out = model(batch["images"].contiguous(memory_format=torch.channels_last))
         loss_fn.generator = torch.Generator().manual_seed(3 * 1_000_003 + step * 7919 + step)
         total, _ = loss_fn(out, batch["targets"])
         optimizer.zero_grad()

@@ -9,7 +9,9 @@ from uavfuse.study.training import _trainer, parse_settings
 
 
 def test_lightning_bar_only_in_an_interactive_process_and_when_allowed(tmp_path, monkeypatch):
-    settings = parse_settings({"data": {"root": str(tmp_path)}, "logger": {"enabled": False}})
+    settings = parse_settings(
+        {"data": {"root": str(tmp_path)}, "logger": {"enabled": False}, "train": {"precision": "32-true"}}
+    )
     switched_off = dataclasses.replace(
         settings, trainer=dataclasses.replace(settings.trainer, progress_bar=False)
     )

@@ -4,14 +4,16 @@ One sample = one frame of one modality (DESIGN.md §3, §8):
 
 - train: frame → letterbox to ``img_size`` (H, W) → ``uavfuse.data.augment.augment_train`` (random
   scale/translate, optional ``train_crop`` × ``train_crop`` window placed around the target with
-  probability ``crop_target_prob``, left-right flip, HSV jitter, box clip/filter) → uint8 [3, h, w]
-  (the stage normalises the batch on its device, ``uavfuse.data.stream.normalise_images``).
+  probability ``crop_target_prob``, left-right flip, HSV jitter, box clip/filter) → uint8 [3, h, w].
 - val / test: the full letterboxed frame, no augmentation, with the per-image meta of
   ``uavfuse.data.stream`` (sequence, frame, original size, ratio, pad, GT exist and GT box in original
   pixels) for the exact inverse mapping and scoring.
 
-Batches (``collate_frames``): ``images`` uint8 [B, 3, h, w]; ``targets`` float32 [M, 6] =
-(image index in batch, class 0, cx, cy, w, h) in network-input pixels after letterbox/augment/crop — a
+Batches (``collate_frames``): ``images`` uint8 [B, 3, h, w] (a quarter of float32's bytes to collate,
+pass between processes and copy to a GPU; ``StreamDataModule.on_after_batch_transfer`` normalises them
+on the training device into float32, ``uavfuse.data.stream.normalise_images``, as the reference YOLOv5
+does, so a LightningModule fed by it sees the network input); ``targets`` float32 [M, 6] = (image index
+in batch, class 0, cx, cy, w, h) in network-input pixels after letterbox/augment/crop — a
 frame whose target is absent, or whose box keeps < 40 % of its area or a side < 2 px inside the
 image, adds no row (label boxes are first clipped to the original frame, so the 40 % refer to the
 visible part of the labelled box); ``meta``: dict of per-image NumPy columns / lists (train: only
@@ -59,7 +61,7 @@ from uavfuse.data.frame_cache import FrameCache
 from uavfuse.data.layout import MODALITIES
 from uavfuse.data.letterbox import letterbox, letterbox_geometry, scale_boxes_to_input
 from uavfuse.data.sampling import FrameIndex, build_frame_index
-from uavfuse.data.stream import resolve_img_size, to_image_tensor
+from uavfuse.data.stream import normalise_images, resolve_img_size, to_image_tensor
 from uavfuse.errors import ConfigError
 
 # OpenCV's own thread pool does not survive fork(): a DataLoader worker forked after OpenCV ran in the
@@ -476,6 +478,10 @@ class StreamDataModule(L.LightningDataModule):
         """Batches of the current epoch the trainer has processed (0 without a trainer)."""
         trainer = self.trainer
         return 0 if trainer is None else int(trainer.fit_loop.epoch_loop.batch_progress.current.processed)
+
+    def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
+        """The loaders' uint8 images, once on the training device, normalised into the network input."""
+        return {**batch, "images": normalise_images(batch["images"])}
 
     def val_dataloader(self) -> DataLoader:
         return self._loader(self._require(self.val_set, "validate"), None)

@@ -40,7 +40,6 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from uavfuse.data.stream import normalise_images
 from uavfuse.detector.loss import STAGE_COMPONENTS, DetectionLoss, LossConfig
 from uavfuse.detector.model import YOLOv5
 from uavfuse.detector.postprocess import detect_frames
@@ -185,10 +184,6 @@ class BaselineStage(L.LightningModule):
         ``log_every_n_steps`` (step ``global_step + 1`` a multiple of it, or the trainer stopping)."""
         every = self.trainer.log_every_n_steps
         return every > 0 and ((self.global_step + 1) % every == 0 or self.trainer.should_stop)
-
-    def on_after_batch_transfer(self, batch: dict[str, Any], dataloader_idx: int) -> dict[str, Any]:
-        """Loader batches carry uint8 images; the network takes them normalised, done here on the device."""
-        return {**batch, "images": normalise_images(batch["images"])}
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         out = self.model(batch["images"].contiguous(memory_format=torch.channels_last))
