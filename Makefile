@@ -39,14 +39,22 @@ run: $(VENV)/.installed ## The main job: the CPU demo study end to end (EXP=defa
 	$(VENV)/bin/uavfuse run experiment=$(EXP) $(ARGS)
 
 LAUNCHER ?=
+DRY ?=
 SWEEP_ARGS = experiment=$(EXP) $(if $(LAUNCHER),hydra/launcher=$(LAUNCHER)) $(ARGS)
 # Phase 1 pins the evaluation axes, so the seeds are the only swept axis: one training job per seed.
-PIN_EVAL = 'eval.methods=[dms]' 'eval.lambdas=[1.0]' 'eval.encodings=[vacuous]' eval.theta_cls=auto
+PIN_EVAL = eval.methods=[dms] eval.lambdas=[1.0] eval.encodings=[vacuous] eval.theta_cls=auto
+comma := ,
+# The same pins as one Hydra list for the dry run: 'plan.train_pins=["eval.methods=[dms]",...]'
+PLAN_PINS = 'plan.train_pins=[$(subst " ","$(comma)",$(patsubst %,"%",$(PIN_EVAL)))]'
 
 .PHONY: sweep
-sweep: $(VENV)/.installed ## Sweep an experiment (EXP=paper LAUNCHER=snellius): train phase, then evaluation jobs, then the report
-	$(VENV)/bin/uavfuse train -m phase=train $(SWEEP_ARGS) $(PIN_EVAL)
+sweep: $(VENV)/.installed ## Sweep an experiment (EXP=paper LAUNCHER=snellius): train phase, evaluation jobs, report; DRY=1 prints the plan and GPU-hours, launches nothing
+ifeq ($(DRY),1)
+	$(VENV)/bin/uavfuse plan $(SWEEP_ARGS) $(PLAN_PINS)
+else
+	$(VENV)/bin/uavfuse train -m phase=train $(SWEEP_ARGS) $(foreach pin,$(PIN_EVAL),'$(pin)')
 	$(VENV)/bin/uavfuse run -m phase=eval $(SWEEP_ARGS)
+endif
 
 .PHONY: report
 report: $(VENV)/.installed ## Rebuild reports/<EXP>/ from MLflow, listing missing or failed runs

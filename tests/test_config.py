@@ -16,7 +16,7 @@ from uavfuse.study.streams import stream_cfg
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 GROUPS = ("data", "model", "train", "train.baseline", "trainer", "logger", "eval", "dataset", "dataset.synth",
-          "bench", "report", "paths")  # fmt: skip
+          "bench", "report", "plan", "paths")  # fmt: skip
 
 
 def compose_study(overrides=(), conf: Path = CONF):

@@ -24,13 +24,18 @@ CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 
 @dataclass(frozen=True)
 class Command:
-    """One CLI command: its words, Hydra primary config (in ``conf/``), task (a function of this module)
-    and a one-line help."""
+    """One CLI command: its words, Hydra primary config (in ``conf/``), task (a function of this module),
+    a one-line help and Hydra overrides put before the user's (who can override them in turn)."""
 
     words: tuple[str, ...]
     config_name: str
     target: str
     help: str
+    overrides: tuple[str, ...] = ()
+
+
+# A command that only prints writes no run folder, saved config or log file.
+WRITES_NOTHING = ("hydra.run.dir=.", "hydra.output_subdir=null", "hydra/job_logging=stdout")
 
 
 COMMANDS: tuple[Command, ...] = (
@@ -54,6 +59,13 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command(("infer",), "config", "infer", "per-frame records of both streams on every split"),
     Command(("report",), "config", "report", "rebuild reports/<study>/ from the MLflow runs"),
+    Command(
+        ("plan",),
+        "config",
+        "plan",
+        "the dry run of a sweep: its jobs, launcher, training budget and GPU-hours; launches nothing",
+        WRITES_NOTHING,
+    ),
     Command(
         ("bench",),
         "config",
@@ -141,6 +153,15 @@ def report(cfg: DictConfig) -> None:
     print(driver.rebuild_report(cfg).summary())
 
 
+def plan(cfg: DictConfig) -> None:
+    """``uavfuse plan`` (``make sweep DRY=1``): print the plan of the sweep these overrides describe."""
+    from hydra.core.hydra_config import HydraConfig
+
+    from uavfuse.study.plan import sweep_plan
+
+    print(sweep_plan(cfg, HydraConfig.get()).render())
+
+
 def bench(cfg: DictConfig) -> None:
     """``uavfuse bench``: the efficiency run alone."""
     from uavfuse.study import driver
@@ -194,7 +215,7 @@ def main() -> None:
     register_configs()
     quiet_lightning()
     task = _reporting_errors(globals()[command.target])
-    sys.argv = [sys.argv[0], *args[len(command.words) :]]
+    sys.argv = [sys.argv[0], *command.overrides, *args[len(command.words) :]]
     hydra.main(config_path=str(CONF_DIR), config_name=command.config_name, version_base="1.3")(task)()
 
 

@@ -7,7 +7,7 @@ files only select a group option (``model=tiny``, ``train=demo``, …) or overri
 of code built from a plain mapping (``StreamDataModule(dict(root=...))``, ``parse_settings``) are these
 same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.datamodule.StreamDataConfig`), ``model``,
 ``train``, ``trainer``, ``logger``, ``eval``, ``dataset`` (with ``synth``), ``bench``, ``report``,
-``paths``; root keys ``study``, ``seeds``, ``modalities``, ``stream_workers``, ``img_size``,
+``plan``, ``paths``; root keys ``study``, ``seeds``, ``modalities``, ``stream_workers``, ``img_size``,
 ``stream_overrides``, ``phase``.
 """
 
@@ -136,6 +136,20 @@ class ReportConfig:
 
 
 @dataclass
+class PlanConfig:
+    """The dry run of a sweep (``uavfuse plan``, ``make sweep DRY=1``; ``uavfuse.study.plan``):
+    ``images_per_s`` the training throughput its GPU-hours divide by (one figure for every stage; None:
+    measured here, ``measure_steps`` timed training steps per stage phase and stream, of
+    ``measure_batch`` images on the CPU and of the stage's own batch on a GPU); ``train_pins`` the
+    overrides phase 1 of ``make sweep`` adds to pin the evaluation axes (the Makefile passes its own)."""
+
+    images_per_s: float | None = None
+    measure_batch: int = 2
+    measure_steps: int = 2
+    train_pins: list[str] = field(default_factory=list)
+
+
+@dataclass
 class PathsConfig:
     """Where a study reads and writes; ``root`` is ``$UAVFUSE_ROOT`` or the start directory."""
 
@@ -179,6 +193,7 @@ class StudyConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     bench: BenchConfig = field(default_factory=BenchConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
+    plan: PlanConfig = field(default_factory=PlanConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)
 
 

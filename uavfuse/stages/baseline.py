@@ -126,8 +126,14 @@ class BaselineStage(L.LightningModule):
         self._val_rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     # --- stage-specific hooks (overridden by the Gaussian and evidential stages) ----------------------
+    @classmethod
+    def phase_steps(cls, cfg: DetectorStageConfig, steps_per_epoch: int) -> dict[str, int]:
+        """Optimizer steps of each training phase of the stage under ``cfg``, in training order (their
+        sum is the stage's budget; baseline and evidential: one phase, ``train``)."""
+        return {"train": resolve_steps(cfg.epochs, cfg.max_steps, steps_per_epoch, cls.stage)}
+
     def _budget(self) -> int:
-        return resolve_steps(self.cfg.epochs, self.cfg.max_steps, self.steps_per_epoch, self.stage)
+        return sum(self.phase_steps(self.cfg, self.steps_per_epoch).values())
 
     def phase_of(self, step: int) -> int:
         """The training phase of optimizer step ``step`` (baseline: one); :meth:`set_phase` gives every
@@ -222,7 +228,7 @@ class BaselineStage(L.LightningModule):
         ap = average_precision(box, score, gt, iou_threshold=0.5)
         self.last_val_ap50 = float(ap)
         self.last_val_step = int(self.global_step)
-        self.log("val/ap50", float(ap), prog_bar=True)
+        self.log("val/ap50", float(ap), prog_bar=True, sync_dist=True)  # DDP: mean of the ranks' shards
         self._val_rows = []
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:

@@ -84,6 +84,13 @@ def adamw_cosine(lr0: float) -> OptimConfig:
     )
 
 
+def steps_per_epoch(samples: int, batch_size: int, accumulate: int = 1) -> int:
+    """Optimizer steps in one pass over ``samples`` training samples: the loader's batches
+    (``ceil(samples / batch_size)``, the last one partial; no training loader drops it) in groups of
+    ``accumulate``, a partial group at the end of the epoch stepping too (Lightning's rule)."""
+    return math.ceil(math.ceil(samples / batch_size) / accumulate)
+
+
 def resolve_steps(epochs: float | None, max_steps: int | None, steps_per_epoch: int, what: str) -> int:
     """Optimizer-step budget: ``max_steps`` when given, else ``round(epochs * steps_per_epoch)``."""
     if steps_per_epoch < 1:

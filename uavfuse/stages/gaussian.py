@@ -54,17 +54,23 @@ class GaussianStage(BaselineStage):
     stage: ClassVar[str] = "gaussian"
     cfg: GaussianConfig
 
+    @classmethod
+    def phase_steps(cls, cfg: GaussianConfig, steps_per_epoch: int) -> dict[str, int]:
+        """``head`` (the warm-up; 0 when skipped) and ``fine-tune`` steps (module docs)."""
+        if cfg.head_max_steps == 0 or (cfg.head_max_steps is None and not cfg.head_epochs):
+            head = 0
+        else:
+            head = resolve_steps(cfg.head_epochs, cfg.head_max_steps, steps_per_epoch, "gaussian head")
+        return {
+            "head": head,
+            "fine-tune": resolve_steps(cfg.epochs, cfg.max_steps, steps_per_epoch, cls.stage),
+        }
+
     def _budget(self) -> int:
         if self.model.detect.var is None:
             raise ConfigError("the gaussian stage needs a model built with gaussian=True")
-        cfg = self.cfg
-        if cfg.head_max_steps == 0 or (cfg.head_max_steps is None and not cfg.head_epochs):
-            self.head_steps = 0
-        else:
-            self.head_steps = resolve_steps(
-                cfg.head_epochs, cfg.head_max_steps, self.steps_per_epoch, "gaussian head"
-            )
-        self.finetune_steps = resolve_steps(cfg.epochs, cfg.max_steps, self.steps_per_epoch, self.stage)
+        phases = self.phase_steps(self.cfg, self.steps_per_epoch)
+        self.head_steps, self.finetune_steps = phases["head"], phases["fine-tune"]
         return self.head_steps + self.finetune_steps
 
     def in_head_phase(self, step: int) -> bool:

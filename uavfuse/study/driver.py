@@ -72,9 +72,17 @@ def check_phase(cfg: DictConfig) -> str:
 def ensure_dataset(cfg: DictConfig) -> Path:
     """The dataset root, generating the synthetic set first when ``dataset.generate`` (a no-op when the
     same synthetic config is already there). Real data must exist: a clear error names the root."""
-    root = Path(cfg.data.root).expanduser()
     if cfg.dataset.generate:
-        generate_dataset(cfg.dataset.synth, root, num_workers=int(cfg.data.num_workers) or 1)
+        generate_dataset(
+            cfg.dataset.synth, Path(cfg.data.root).expanduser(), num_workers=int(cfg.data.num_workers) or 1
+        )
+    return check_dataset(cfg)
+
+
+def check_dataset(cfg: DictConfig) -> Path:
+    """The dataset root ``data.root``, which must hold a usable train, val and test split (a
+    DatasetError naming ``data.root`` otherwise); nothing is generated."""
+    root = Path(cfg.data.root).expanduser()
     for split in ("train", "val", "test"):
         try:
             AntiUAVDataset(root, split)

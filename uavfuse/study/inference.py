@@ -35,6 +35,11 @@ from uavfuse.study.training import Settings, load_stage_model, parse_settings
 RECORDS_STAGE = "records"
 
 
+def records_stride(settings: Settings, split: str) -> int:
+    """Every how many paired frames of each sequence of ``split`` a record is made (module docs)."""
+    return settings.data.frame_stride * (settings.train.gate.record_stride if split == "train" else 1)
+
+
 def records_config(settings: Settings, modality: str, split: str) -> dict[str, Any]:
     """What a records artifact depends on besides its weights (the artifact key's config)."""
     data = settings.data
@@ -42,7 +47,7 @@ def records_config(settings: Settings, modality: str, split: str) -> dict[str, A
         "dataset": dataset_fingerprint(data.root),
         "modality": modality,
         "img_size": list(resolve_img_size(modality, data.img_size)),
-        "frame_stride": data.frame_stride * (settings.train.gate.record_stride if split == "train" else 1),
+        "frame_stride": records_stride(settings, split),
         "split": split,
         "conf_thres": settings.model.conf_thres,
     }

@@ -33,7 +33,6 @@ pixels.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -60,6 +59,7 @@ from uavfuse.fusion.methods import gate_inputs
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
+from uavfuse.stages.common import steps_per_epoch
 from uavfuse.stages.evidential import EvidentialStage
 from uavfuse.stages.gate import (
     IR,
@@ -77,6 +77,12 @@ WEIGHTS_FILE = "weights.pt"
 LAST_CKPT = "last.ckpt"
 RUN_ID_FILE = "mlflow_run_id.txt"
 STREAM_STAGES = ("baseline", "gaussian", "evidential")
+STAGE_HEADS: dict[str, dict[str, bool]] = {
+    "baseline": {},
+    "gaussian": {"gaussian": True},
+    "evidential": {"gaussian": True, "evidential": True},
+}
+"""The heads each detector stage's network has on top of the baseline (``YOLOv5`` constructor flags)."""
 # Data settings that only move bytes around or pick evaluation splits; they do not change what a stage learns.
 DATA_NOT_IN_KEY = ("num_workers", "pin_memory", "persistent_workers", "cache_dir", "val_split", "test_split")
 # Stage settings that only change what is logged.
@@ -122,20 +128,26 @@ def parse_settings(cfg: DictConfig | Mapping[str, Any]) -> Settings:
     )
 
 
-def train_precision(settings: Settings, modality: str) -> Precision:
+def probe_network(
+    settings: Settings, modality: str, stage: str = "baseline", batch: int = 2
+) -> tuple[YOLOv5, torch.Tensor]:
+    """A fresh network of detector stage ``stage`` (its heads, :data:`STAGE_HEADS`; default anchors, no
+    initial weights) in train mode and ``batch`` random images at ``modality``'s training input size,
+    both channels-last: what the precision measurement and the sweep plan's throughput measurement run."""
+    net = baseline_model(dataclasses.replace(settings.model, init_from=None), None, **STAGE_HEADS[stage])
+    size = StreamDataModule(stream_data(settings, modality, 0, batch)).train_size
+    images = torch.rand(batch, 3, *size).contiguous(memory_format=torch.channels_last)
+    return net.to(memory_format=torch.channels_last).train(), images
+
+
+def train_precision(settings: Settings, modality: str, device_type: str | None = None) -> Precision:
     """``train.precision`` with ``auto`` resolved (:func:`~uavfuse.detector.precision.resolve_precision`,
-    once per process; its CPU measurement runs the baseline network, without initial weights, on two
-    images at ``modality``'s training input size)."""
-
-    def probe() -> tuple[YOLOv5, torch.Tensor]:
-        net = baseline_model(dataclasses.replace(settings.model, init_from=None), None)
-        size = StreamDataModule(stream_data(settings, modality, 0, 2)).train_size
-        images = torch.rand(2, 3, *size).contiguous(memory_format=torch.channels_last)
-        return net.to(memory_format=torch.channels_last).train(), images
-
+    once per process) for ``device_type`` (None: that of ``trainer.accelerator``); its CPU measurement
+    runs :func:`probe_network`'s baseline on two images."""
     setting = settings.train.precision
-    device_type = _device(settings).type if setting == AUTO else None  # explicit: no device needed
-    return resolve_precision(setting, device_type, probe)
+    if setting == AUTO and device_type is None:  # explicit: no device needed
+        device_type = _device(settings).type
+    return resolve_precision(setting, device_type, lambda: probe_network(settings, modality))
 
 
 def _device(settings: Settings) -> torch.device:
@@ -195,17 +207,17 @@ def resolve_anchors(model: ModelConfig, datamodule: StreamDataModule, seed: int)
     return [[list(map(float, pair)) for pair in level] for level in spec]
 
 
-def baseline_model(model: ModelConfig, anchors: Any) -> YOLOv5:
-    """The baseline network (no extra heads), initialised from ``model.init_from`` when given."""
+def baseline_model(model: ModelConfig, anchors: Any, **heads: bool) -> YOLOv5:
+    """The baseline network, initialised from ``model.init_from`` when given; ``heads`` add a later
+    stage's heads to it (``gaussian`` / ``evidential`` flags, :data:`STAGE_HEADS`; none by default)."""
     net = YOLOv5(
         model.depth_multiple,
         model.width_multiple,
         model.num_classes,
-        gaussian=False,
-        evidential=False,
         anchors=anchors,
         levels=tuple(model.levels),
         evidence_activation=model.evidence_activation,
+        **heads,
     )
     if model.init_from is not None:
         load_yolov5_state_dict(net, Path(model.init_from).expanduser())
@@ -341,7 +353,7 @@ def _clean_checkpoints(workdir: Path) -> None:
 
 
 # --- detector stages -----------------------------------------------------------------------------------
-_STAGE_CLASSES: dict[str, type[BaselineStage]] = {
+STAGE_CLASSES: dict[str, type[BaselineStage]] = {
     "baseline": BaselineStage,
     "gaussian": GaussianStage,
     "evidential": EvidentialStage,
@@ -364,14 +376,11 @@ def _fit_detector_stage(
     L.seed_everything(seed, workers=True, verbose=False)
     if upstream is None:
         model = baseline_model(settings.model, resolve_anchors(settings.model, datamodule, seed))
-    elif stage == "gaussian":
-        model = load_stage_model(upstream, gaussian=True)
     else:
-        model = load_stage_model(upstream, gaussian=True, evidential=True)
-    batches = len(datamodule.train_dataloader())
-    steps_per_epoch = math.ceil(batches / stage_cfg.accumulate)
-    module = _STAGE_CLASSES[stage](
-        model, stage_cfg, steps_per_epoch=steps_per_epoch, conf_thres=settings.model.conf_thres, seed=seed
+        model = load_stage_model(upstream, **STAGE_HEADS[stage])
+    per_epoch = steps_per_epoch(len(datamodule.train_set), stage_cfg.batch_size, stage_cfg.accumulate)
+    module = STAGE_CLASSES[stage](
+        model, stage_cfg, steps_per_epoch=per_epoch, conf_thres=settings.model.conf_thres, seed=seed
     )
     config = _stage_config(settings, stage, modality, seed)
     precision = settings.train.precision
@@ -402,7 +411,7 @@ def _fit_detector_stage(
         "weights": WEIGHTS_FILE,
         "global_step": int(trainer.global_step),
         "total_steps": int(module.total_steps),
-        "steps_per_epoch": steps_per_epoch,
+        "steps_per_epoch": per_epoch,
         "val_ap50": module.last_val_ap50,
         "precision": precision,
         "train_images_per_s": throughput.rate,
