@@ -66,13 +66,16 @@ class TrainConfig:
 @dataclass
 class TrainerConfig:
     """Hardware and bookkeeping (``conf/trainer``); none of it enters an artifact key. ``accelerator``
-    cpu | gpu | auto (Lightning's, and the device of inference and the bench); ``checkpoint_every_n_steps``
-    the last.ckpt cadence a killed stage resumes from; ``profiler`` Lightning's (None | simple | advanced);
-    ``infer_batch_size`` frames per batch of record inference; ``progress_bar`` Lightning's bar, shown only
-    in a single interactive process (False: never; each stage prints its plain progress lines anyway)."""
+    cpu | gpu | auto (Lightning's, and the device of inference and the bench); ``strategy`` Lightning's
+    (auto | ddp | …; ``ddp`` on one device runs the distributed code path in one process);
+    ``checkpoint_every_n_steps`` the last.ckpt cadence a killed stage resumes from; ``profiler``
+    Lightning's (None | simple | advanced); ``infer_batch_size`` frames per batch of record inference;
+    ``progress_bar`` Lightning's bar, shown only in a single interactive process (False: never; each stage
+    prints its plain progress lines anyway)."""
 
     accelerator: str = "cpu"
     devices: int = 1
+    strategy: str = "auto"
     progress_bar: bool = True
     log_every_n_steps: int = 10
     checkpoint_every_n_steps: int = 200

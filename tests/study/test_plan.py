@@ -15,7 +15,7 @@ from split_factory import write_tiny_split
 from uavfuse import cli
 from uavfuse.config import register_configs
 from uavfuse.errors import DatasetError
-from uavfuse.study import plan as plan_module
+from uavfuse.study import throughput
 from uavfuse.study.plan import sweep_plan
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
@@ -85,7 +85,7 @@ def no_measurement(*args, **kwargs):
 
 
 def test_paper_plan_counts_jobs_steps_images_and_hours(tiny_split, study_root, monkeypatch):
-    monkeypatch.setattr(plan_module, "phase_images_per_s", no_measurement)
+    monkeypatch.setattr(throughput, "phase_images_per_s", no_measurement)
     plan = sweep_plan(compose_plan([*OVERRIDES, f"data.root={tiny_split}"]))
 
     train, evaluate = plan.phases
@@ -125,7 +125,7 @@ def test_paper_plan_counts_jobs_steps_images_and_hours(tiny_split, study_root, m
 
 
 def test_the_budget_table_is_aligned(tiny_split, study_root, monkeypatch):
-    monkeypatch.setattr(plan_module, "phase_images_per_s", no_measurement)
+    monkeypatch.setattr(throughput, "phase_images_per_s", no_measurement)
     lines = sweep_plan(compose_plan([*OVERRIDES, f"data.root={tiny_split}"])).render().splitlines()
     start = next(i for i, line in enumerate(lines) if line.startswith("training budget")) + 1
     table = lines[start : start + 1 + len(EXPECTED) + 1]  # header, phases, total
@@ -144,7 +144,7 @@ def test_a_missing_real_dataset_is_a_clear_error_naming_data_root(tmp_path, stud
 def test_a_generated_dataset_is_planned_from_the_generator_without_writing_it(
     tmp_path, study_root, monkeypatch
 ):
-    monkeypatch.setattr(plan_module, "phase_images_per_s", no_measurement)
+    monkeypatch.setattr(throughput, "phase_images_per_s", no_measurement)
     root = tmp_path / "synth"
     plan = sweep_plan(
         compose_plan(["experiment=smoke", f"data.root={root}", "plan.images_per_s=50", PIN_LIST])
@@ -194,7 +194,7 @@ def test_without_a_figure_the_rate_is_measured_here(tmp_path, study_root, one_th
 def test_the_command_prints_the_plan_or_one_error_line(tiny_split, tmp_path, study_root, monkeypatch, capsys):
     """``uavfuse plan`` as ``make sweep DRY=1`` calls it: the plan on stdout, no run folder or log file in
     the start directory; a missing dataset is one error line and exit status 1."""
-    monkeypatch.setattr(plan_module, "phase_images_per_s", no_measurement)
+    monkeypatch.setattr(throughput, "phase_images_per_s", no_measurement)
     start = tmp_path / "start"
     start.mkdir()
     monkeypatch.chdir(start)
