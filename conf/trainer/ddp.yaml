@@ -6,3 +6,6 @@ defaults:
   - _self_
 
 devices: 4
+# Explicit, so trainer.devices=1 runs the same DDP path (make gpu-check). The Gaussian stage's trainer
+# adds unused-parameter detection (uavfuse.study.training.stage_strategy).
+strategy: ddp

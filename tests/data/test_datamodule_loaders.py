@@ -18,8 +18,15 @@ from datamodule_factory import (
 from omegaconf import OmegaConf
 from omegaconf.errors import ConfigAttributeError
 
+import uavfuse.data.datamodule as datamodule
 from uavfuse.data import AntiUAVDataset
-from uavfuse.data.datamodule import SeededSampler, StreamDataConfig, StreamDataModule, as_stream_config
+from uavfuse.data.datamodule import (
+    SeededSampler,
+    StreamDataConfig,
+    StreamDataModule,
+    as_stream_config,
+    shard_size,
+)
 from uavfuse.data.letterbox import scale_boxes_to_input, scale_boxes_to_original
 from uavfuse.data.sampling import build_frame_index, sampled_frames
 from uavfuse.data.stream import iter_split_batches, normalise_images, to_image_tensor
@@ -314,3 +321,20 @@ def test_the_package_exports_the_datamodule_lazily(root):
     assert dm.config.root == str(root)
     with pytest.raises(AttributeError, match="NoSuchThing"):
         uavfuse.data.NoSuchThing  # noqa: B018
+
+
+def test_sampler_shards_an_epoch_across_ddp_ranks(monkeypatch):
+    whole = list(SeededSampler(10, seed=4))
+    shards = []
+    for rank in range(3):
+        monkeypatch.setattr(datamodule, "distributed_shard", lambda rank=rank: (rank, 3))
+        sampler = SeededSampler(10, seed=4)
+        assert len(sampler) == 4 == shard_size(10, 3)
+        shards.append(list(sampler))
+    # rank r takes positions r, r + 3, ... of the epoch's permutation, wrapped around to 12 samples
+    padded = whole + whole[:2]
+    assert shards == [padded[0::3], padded[1::3], padded[2::3]]
+    assert {i for shard in shards for i, _ in shard} == set(range(10))
+    sampler = SeededSampler(10, seed=4)  # still rank 2 of 3
+    sampler.skip_next(1)  # resuming rank 2 after its first sample
+    assert list(sampler) == shards[2][1:]

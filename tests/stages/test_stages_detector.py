@@ -17,6 +17,7 @@ from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
 from uavfuse.stages.common import OptimConfig, StepSchedule
 from uavfuse.stages.evidential import EvidentialConfig, EvidentialStage
 from uavfuse.stages.gaussian import GaussianConfig, GaussianStage
+from uavfuse.study.training import stage_strategy
 
 pytestmark = pytest.mark.slow  # trains detector stages
 
@@ -173,3 +174,32 @@ def test_a_fit_is_the_bare_recipe_bit_for_bit(tmp_path):
         ref.ema.update(model)
     assert not changed(ref.model.state_dict(), stage.model.state_dict())
     assert not changed(ref.ema.module.state_dict(), stage.ema.module.state_dict())
+
+
+@pytest.mark.parametrize("which", ["baseline", "gaussian", "evidential"])
+def test_every_stage_trains_under_ddp_as_without_it(which):
+    """One CPU process under DDP (gloo) with the strategy and sampler setting its trainer gets
+    (``uavfuse.study.training``): the same weights as without DDP."""
+    optim = OptimConfig(warmup_epochs=0, warmup_min_steps=1)
+    builders = {
+        "baseline": lambda: BaselineStage(
+            tiny(), DetectorStageConfig(epochs=None, max_steps=3, optim=optim), steps_per_epoch=8
+        ),
+        "gaussian": lambda: GaussianStage(
+            tiny(gaussian=True),
+            GaussianConfig(epochs=None, max_steps=2, head_max_steps=1, optim=optim),
+            steps_per_epoch=8,
+        ),
+        "evidential": lambda: EvidentialStage(
+            tiny(gaussian=True, evidential=True),
+            EvidentialConfig(epochs=None, max_steps=3, optim=optim),
+            steps_per_epoch=8,
+        ),
+    }
+    plain, ddp = builders[which](), builders[which]()
+    assert stage_strategy("ddp", ddp) == ("ddp_find_unused_parameters_true" if which == "gaussian" else "ddp")
+    assert stage_strategy("auto", ddp) == "auto"
+    fit(plain, 3, accelerator="cpu")
+    ddp_trainer = dict(devices=1, strategy=stage_strategy("ddp", ddp), use_distributed_sampler=False)
+    fit(ddp, 3, accelerator="cpu", **ddp_trainer)
+    assert not changed(plain.model.state_dict(), ddp.model.state_dict())

@@ -30,7 +30,9 @@ extracts the configured modality of every sampled sequence once, in the main pro
 
 Determinism: ``SeededSampler`` draws, per epoch, a permutation and one augmentation seed per sample
 from ``numpy.random.default_rng([seed, epoch])``; a sample's augmentation uses only its own seed, so a
-seed gives the same batches whatever ``num_workers`` is. The loaders get a ``torch.Generator``
+seed gives the same batches whatever ``num_workers`` is. Under DDP it hands each rank its shard of that
+permutation itself (the stages' trainers turn Lightning's sampler injection off, so every rank
+validates the whole val split). The loaders get a ``torch.Generator``
 seeded with ``seed``, from which torch seeds each worker's torch / NumPy / ``random`` state;
 ``seed_worker`` (the ``worker_init_fn``) seeds OpenCV's generator from it too. OpenCV runs
 single-threaded in every process (set once, in the parent, at import): ``cv2.setNumThreads`` called
@@ -41,6 +43,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,7 +81,9 @@ __all__ = [
     "TrainFrameDataset",
     "as_stream_config",
     "collate_frames",
+    "distributed_shard",
     "seed_worker",
+    "shard_size",
 ]
 
 
@@ -313,11 +318,26 @@ def collate_frames(samples: list[dict]) -> dict:
     }
 
 
+def distributed_shard() -> tuple[int, int]:
+    """(rank, world size) of this process when ``torch.distributed`` is initialised (DDP), else (0, 1)."""
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        return torch.distributed.get_rank(), torch.distributed.get_world_size()
+    return 0, 1
+
+
+def shard_size(samples: int, world: int) -> int:
+    """Samples each of ``world`` processes draws from an epoch of ``samples``: ``ceil(samples / world)``."""
+    return math.ceil(samples / world)
+
+
 class SeededSampler(Sampler):
     """Yields ``(index, draw_seed)`` for a random permutation of ``range(n)``, fixed by (seed, epoch).
 
     The epoch is the one last given to ``set_epoch`` (Lightning calls it before every epoch), else the
-    number of completed passes.
+    number of completed passes. Under DDP (:func:`distributed_shard`, read when iterated) the permutation
+    is extended cyclically to a multiple of the world size W and rank r takes its positions r, r + W, …
+    (torch's ``DistributedSampler`` rule, so every rank yields :func:`shard_size` samples and the W
+    shards together are one epoch); one process yields the whole permutation.
     """
 
     def __init__(self, n: int, seed: int):
@@ -327,16 +347,19 @@ class SeededSampler(Sampler):
         self.epoch = epoch
 
     def skip_next(self, samples: int) -> None:
-        """The next pass starts at position ``samples`` of its permutation (resuming a killed epoch)."""
+        """The next pass starts at position ``samples`` of this process's shard (resuming a killed epoch)."""
         self.start = int(samples)
 
     def __len__(self) -> int:
-        return self.n
+        return shard_size(self.n, distributed_shard()[1])
 
     def __iter__(self) -> Iterator[tuple[int, int]]:
+        rank, world = distributed_shard()
         rng = np.random.default_rng([self.seed, self.epoch])
         order = rng.permutation(self.n)
         draws = rng.integers(0, 2**63 - 1, size=self.n, dtype=np.int64)
+        total = shard_size(self.n, world) * world
+        order, draws = np.resize(order, total)[rank::world], np.resize(draws, total)[rank::world]
         start, self.start = self.start, 0
         self.epoch += 1
         return iter(zip(order[start:].tolist(), draws[start:].tolist(), strict=True))

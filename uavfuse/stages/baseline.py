@@ -97,6 +97,9 @@ class BaselineStage(L.LightningModule):
     """
 
     stage: ClassVar[str] = "baseline"
+    ddp_finds_unused: ClassVar[bool] = False
+    """Whether DDP must detect parameters left without a gradient in some steps (the Gaussian stage:
+    plain DDP stops at its first step, measured on the smoke study; the others train under plain DDP)."""
 
     def __init__(
         self,
@@ -169,8 +172,12 @@ class BaselineStage(L.LightningModule):
             set_frozen_norm_eval(self.model)
         return self
 
-    def on_fit_start(self) -> None:
+    def setup(self, stage: str) -> None:
+        """Channels-last before the strategy moves (and, under DDP, wraps) the model, so DDP's gradient
+        buckets take the parameters' final strides."""
         self.model.to(memory_format=torch.channels_last)
+
+    def on_fit_start(self) -> None:
         self.ema.module.to(self.device, memory_format=torch.channels_last)
 
     def on_train_start(self) -> None:

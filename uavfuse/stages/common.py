@@ -281,6 +281,8 @@ LIGHTNING_BANNERS = (
     "Using bfloat16",
     "Using 16bit",
     "`Trainer.fit` stopped:",
+    "Initializing distributed:",
+    "-" * 100 + "\ndistributed_backend=",
 )
 
 
@@ -295,7 +297,11 @@ def quiet_lightning() -> None:
     whole run, not per epoch, so a short epoch loses nothing) and MLflow's INFO lines on setting up its
     database; every other warning and error stays. Call once per process (the CLI, and each
     stream-building worker)."""
-    for name in ("lightning.pytorch.utilities.rank_zero", "lightning.fabric.utilities.rank_zero"):
+    for name in (
+        "lightning.pytorch.utilities.rank_zero",
+        "lightning.fabric.utilities.rank_zero",
+        "lightning.fabric.utilities.distributed",
+    ):
         logging.getLogger(name).addFilter(_no_banner)
     warnings.filterwarnings("ignore", message=r".*isinstance\(treespec, LeafSpec\)")
     warnings.filterwarnings("ignore", message=r"The number of training batches \(\d+\) is smaller than")

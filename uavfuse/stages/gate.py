@@ -67,7 +67,15 @@ class GateStage(L.LightningModule):
     def training_step(self, batch: tuple[Tensor, Tensor, Tensor], batch_idx: int) -> Tensor:
         b_rgb, b_ir, present = batch
         loss = gate_bce(self.gate, b_rgb, b_ir, present)
-        self.log("train/bce", loss, on_step=False, on_epoch=True, prog_bar=True, batch_size=len(present))
+        self.log(
+            "train/bce",
+            loss,
+            on_step=False,
+            on_epoch=True,
+            prog_bar=True,
+            batch_size=len(present),
+            sync_dist=True,
+        )
         return loss
 
     def configure_optimizers(self) -> torch.optim.Optimizer:

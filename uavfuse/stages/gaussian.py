@@ -52,6 +52,7 @@ class GaussianStage(BaselineStage):
     """Trains a YOLOv5 with ``gaussian=True`` initialised from the baseline (see module docs)."""
 
     stage: ClassVar[str] = "gaussian"
+    ddp_finds_unused: ClassVar[bool] = True
     cfg: GaussianConfig
 
     @classmethod

@@ -49,7 +49,7 @@ from torch.utils.data import TensorDataset
 
 from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig
 from uavfuse.console import interactive
-from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config
+from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config, shard_size
 from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
 from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict, resolve_device
 from uavfuse.detector.precision import AUTO, Precision, resolve_precision
@@ -288,6 +288,12 @@ def _logger(
     return logger
 
 
+def stage_strategy(strategy: str, module: BaselineStage) -> str:
+    """``strategy`` for ``module``'s trainer: plain ``ddp`` gains unused-parameter detection for a stage
+    with steps that leave parameters without a gradient (:attr:`BaselineStage.ddp_finds_unused`)."""
+    return "ddp_find_unused_parameters_true" if strategy == "ddp" and module.ddp_finds_unused else strategy
+
+
 def _trainer(
     settings: Settings,
     workdir: Path,
@@ -302,11 +308,13 @@ def _trainer(
     validate: bool = True,
     precision: str | None = None,
     progress_bar: bool = True,
+    strategy: str | None = None,
 ) -> L.Trainer:
     """Lightning Trainer of one stage (a ConfigError, not Lightning's traceback, when ``trainer.accelerator``
     asks for a GPU that is not there): periodic ``last.ckpt`` in ``workdir``, no sanity validation;
-    ``precision`` None = ``train.precision``. Lightning's bar only where ``progress_bar`` and
-    ``trainer.progress_bar`` allow it, in a single interactive process (``uavfuse.console.interactive``)."""
+    ``precision`` / ``strategy`` None = ``train.precision`` / ``trainer.strategy``. Lightning's bar only
+    where ``progress_bar`` and ``trainer.progress_bar`` allow it, in a single interactive process
+    (``uavfuse.console.interactive``)."""
     if settings.trainer.accelerator != "auto":
         _device(settings)
     hw = settings.trainer
@@ -325,10 +333,12 @@ def _trainer(
     return L.Trainer(
         accelerator=hw.accelerator,
         devices=hw.devices,
+        strategy=hw.strategy if strategy is None else strategy,
         precision=settings.train.precision if precision is None else precision,
         max_steps=max_steps,
         max_epochs=max_epochs,
         accumulate_grad_batches=accumulate,
+        use_distributed_sampler=False,  # the training sampler shards itself (SeededSampler); val is whole
         gradient_clip_val=grad_clip,
         logger=logger if logger is not None else False,
         callbacks=[checkpoint, *([LearningRateMonitor("step")] if logger is not None else []), *callbacks],
@@ -378,7 +388,8 @@ def _fit_detector_stage(
         model = baseline_model(settings.model, resolve_anchors(settings.model, datamodule, seed))
     else:
         model = load_stage_model(upstream, **STAGE_HEADS[stage])
-    per_epoch = steps_per_epoch(len(datamodule.train_set), stage_cfg.batch_size, stage_cfg.accumulate)
+    samples = shard_size(len(datamodule.train_set), settings.trainer.devices)  # per DDP process
+    per_epoch = steps_per_epoch(samples, stage_cfg.batch_size, stage_cfg.accumulate)
     module = STAGE_CLASSES[stage](
         model, stage_cfg, steps_per_epoch=per_epoch, conf_thres=settings.model.conf_thres, seed=seed
     )
@@ -398,6 +409,7 @@ def _fit_detector_stage(
         grad_clip=stage_cfg.grad_clip,
         val_every_steps=stage_cfg.val_every_steps,
         validate=stage_cfg.validate,
+        strategy=stage_strategy(settings.trainer.strategy, module),
     )
     started = time.perf_counter()
     trainer.fit(module, datamodule=datamodule, ckpt_path=_resume_path(workdir), weights_only=True)
