@@ -187,7 +187,9 @@ def test_without_a_figure_the_rate_is_measured_here(tmp_path, study_root, one_th
     assert all(rate > 0 for rate in plan.rates.per_phase.values())
     assert "measured here per phase on cpu, batch 1, 1 timed steps" in plan.rates.source
     assert "precision 32-true" in plan.rates.source
-    assert "hours on this machine" in plan.render()
+    text = plan.render()
+    assert "hours on this machine" in text
+    assert "8 jobs, evaluation axes pinned (none: plan.train_pins is empty)" in text  # smoke: 2 x 2 x 2
     assert list(study_root.iterdir()) == []
 
 

@@ -48,11 +48,13 @@ def _as_list(value: Any) -> list[Any]:
 
 @dataclass(frozen=True)
 class SweepPhase:
-    """The jobs of one phase: each job's value of every swept axis; ``pins`` the overrides it adds."""
+    """The jobs of one phase: each job's value of every swept axis; ``evaluates`` whether its jobs run
+    evaluations (phase 2) or train (phase 1); ``pins`` the overrides it adds."""
 
     name: str
     command: str
     jobs: tuple[dict[str, Any], ...]
+    evaluates: bool
     pins: tuple[str, ...] = ()
 
     @property
@@ -185,16 +187,17 @@ class SweepPlan:
     def _render_phase(self, phase: SweepPhase) -> list[str]:
         count = f"{len(phase.jobs)} jobs"
         fixed = " ".join(f"{k}={_hydra_value(v)}" for k, v in phase.fixed.items())
-        if phase.pins:
-            what = f"{count}, evaluation axes pinned ({' '.join(phase.pins)})"
+        if not phase.evaluates:
+            pins = " ".join(phase.pins) if phase.pins else "none: plan.train_pins is empty"
+            what = f"{count}, evaluation axes pinned ({pins})"
         else:
             what = f"{count}, {self.evaluations} evaluations, {self.report_cells} report cells"
             what += f"; every job: {fixed}" if fixed else ""
-        header = ["job", *phase.varying] + ([] if phase.pins else ["evaluations"])
+        header = ["job", *phase.varying] + (["evaluations"] if phase.evaluates else [])
         rows = []
         for number, job in enumerate(phase.jobs):
             cells = [number, *(_hydra_value(job[k]) for k in phase.varying)]
-            rows.append(cells + ([] if phase.pins else [job_evaluations(job, self.default_lambda)]))
+            rows.append(cells + ([job_evaluations(job, self.default_lambda)] if phase.evaluates else []))
         return [f"{phase.name} (`{phase.command}`): {what}", *format_table(header, rows)]
 
     def _render_budget(self) -> list[str]:
@@ -258,9 +261,9 @@ def sweep_plan(cfg: DictConfig, hydra: DictConfig | None = None) -> SweepPlan:
         hydra = cfg.hydra
         cfg = OmegaConf.masked_copy(cfg, [key for key in cfg if key != "hydra"])
     pins = tuple(cfg.plan.train_pins)
-    train = SweepPhase("phase 1, train", TRAIN_COMMAND, _jobs(_sweep_view(cfg, hydra, pins)), pins)
+    train = SweepPhase("phase 1, train", TRAIN_COMMAND, _jobs(_sweep_view(cfg, hydra, pins)), False, pins)
     view = _sweep_view(cfg, hydra, ())
-    evaluate = SweepPhase("phase 2, evaluate", EVAL_COMMAND, _jobs(view))
+    evaluate = SweepPhase("phase 2, evaluate", EVAL_COMMAND, _jobs(view), True)
     default_lambda = float(cfg.eval.default_lambda)
     budget = training_budget(cfg)
     seeds = {seed for job in train.jobs for seed in _as_list(job["seeds"])}
