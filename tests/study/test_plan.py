@@ -14,7 +14,9 @@ from split_factory import write_tiny_split
 
 from uavfuse import cli
 from uavfuse.config import register_configs
+from uavfuse.data.datamodule import shard_size
 from uavfuse.errors import DatasetError
+from uavfuse.stages.common import steps_per_epoch
 from uavfuse.study import throughput
 from uavfuse.study.plan import sweep_plan
 
@@ -122,6 +124,21 @@ def test_paper_plan_counts_jobs_steps_images_and_hours(tiny_split, study_root, m
     assert "Traceback" not in text
 
     assert list(study_root.iterdir()) == []  # no artifacts, MLflow database or sweep folder
+
+
+def test_ddp_ranks_share_each_epoch(tiny_split, study_root, monkeypatch):
+    monkeypatch.setattr(throughput, "phase_images_per_s", no_measurement)
+    one = sweep_plan(compose_plan([*OVERRIDES, f"data.root={tiny_split}"]))
+    two = sweep_plan(
+        compose_plan([*OVERRIDES, f"data.root={tiny_split}", "trainer=ddp", "trainer.devices=2"])
+    )
+    for a, b in zip(one.budget.phases, two.budget.phases, strict=True):
+        if a.stage == "gate":
+            continue
+        assert b.devices == 2 and b.samples == a.samples
+        assert b.steps_per_epoch == steps_per_epoch(shard_size(a.samples, 2), a.batch, a.accumulate)
+        assert b.images == b.steps * b.batch * b.accumulate * 2
+    assert "of training on 2 GPUs" in two.render()
 
 
 def test_the_budget_table_is_aligned(tiny_split, study_root, monkeypatch):

@@ -8,10 +8,12 @@ the dataset at ``data.root``, or, when the study generates a synthetic set that 
 (:func:`~uavfuse.data.sampling.sampled_frames`) over the sequence lengths the generator will draw
 (:func:`~uavfuse.data.synth.sequence.plan_sequence`, no pixels). Steps per epoch and per phase are the
 stage code's own rules (:func:`~uavfuse.stages.common.steps_per_epoch`, the stage class's
-``phase_steps``); images = steps × batch × accumulate (the partial last batch of an epoch counted
-whole). The gate learns from the paired train-split records (every
-:func:`~uavfuse.study.inference.records_stride`-th frame), ``train.gate.epochs`` passes of batches of
-``train.gate.batch_size``, one gate per opinion encoding (what ``uavfuse train`` trains).
+``phase_steps``); under DDP over ``trainer.devices`` processes each rank takes its shard of an epoch
+(:func:`~uavfuse.data.datamodule.shard_size`), so steps count per rank and images = steps × batch ×
+accumulate × devices (the partial last batch of an epoch counted whole). The gate learns from the
+paired train-split records (every :func:`~uavfuse.study.inference.records_stride`-th frame),
+``train.gate.epochs`` passes of batches of ``train.gate.batch_size``, one gate per opinion encoding (what
+``uavfuse train`` trains).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from uavfuse.data.datamodule import StreamDataConfig
+from uavfuse.data.datamodule import StreamDataConfig, shard_size
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import build_frame_index, sampled_frames
 from uavfuse.data.synth.config import SynthConfig, as_synth_config
@@ -41,7 +43,8 @@ BOTH = "both"
 class PhaseBudget:
     """One training phase of one stream (the gate: of both streams, per encoding): ``samples`` per epoch
     (frames; the gate's: records), the optimizer ``steps`` of the phase, its ``batch`` and ``accumulate``,
-    and ``start``, the stage's step at which the phase begins."""
+    ``start``, the stage's step at which the phase begins, and ``devices``, the processes that train it
+    side by side (DDP; each takes its shard of every epoch and makes every step)."""
 
     stage: str
     phase: str
@@ -52,6 +55,7 @@ class PhaseBudget:
     batch: int
     accumulate: int
     start: int
+    devices: int = 1
 
     @property
     def label(self) -> str:
@@ -60,8 +64,8 @@ class PhaseBudget:
 
     @property
     def images(self) -> int:
-        """Samples the phase processes: steps × batch × accumulate."""
-        return self.steps * self.batch * self.accumulate
+        """Samples the phase processes: steps × batch × accumulate × devices."""
+        return self.steps * self.batch * self.accumulate * self.devices
 
 
 class SplitFrames:
@@ -115,10 +119,11 @@ class SplitFrames:
 
 def _stream_rows(settings: Settings, modality: str, frames: SplitFrames) -> list[PhaseBudget]:
     samples = frames.training_frames(settings.data, modality)
+    devices = settings.trainer.devices
     rows = []
     for stage in STREAM_STAGES:
         stage_cfg = getattr(settings.train, stage)
-        per_epoch = steps_per_epoch(samples, stage_cfg.batch_size, stage_cfg.accumulate)
+        per_epoch = steps_per_epoch(shard_size(samples, devices), stage_cfg.batch_size, stage_cfg.accumulate)
         start = 0
         for phase, steps in STAGE_CLASSES[stage].phase_steps(stage_cfg, per_epoch).items():
             rows.append(
@@ -132,6 +137,7 @@ def _stream_rows(settings: Settings, modality: str, frames: SplitFrames) -> list
                     stage_cfg.batch_size,
                     stage_cfg.accumulate,
                     start,
+                    devices,
                 )
             )
             start += steps

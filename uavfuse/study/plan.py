@@ -226,8 +226,12 @@ class SweepPlan:
         ]
         jobs = self.phases[0].jobs
         if self.launcher.timeout_min and jobs:
-            per_job = max(len(_as_list(job["seeds"])) for job in jobs) * total
-            lines.append(f"  one training job: {per_job:.2f} h of training, {self.launcher.verdict(per_job)}")
+            devices = max((p.devices for p in self.budget.phases), default=1)  # DDP: wall = total / devices
+            per_job = max(len(_as_list(job["seeds"])) for job in jobs) * total / devices
+            on = f" on {devices} GPUs" if devices > 1 else ""
+            lines.append(
+                f"  one training job: {per_job:.2f} h of training{on}, {self.launcher.verdict(per_job)}"
+            )
         return lines
 
 
