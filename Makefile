@@ -30,9 +30,13 @@ $(VENV)/.installed: pyproject.toml
 .PHONY: setup
 setup: $(VENV)/.installed ## Create .venv and install uavfuse (editable) with dev extras
 
+# Test files spread over TEST_WORKERS processes (pytest-xdist; a file's tests share one, so its module
+# fixtures are built once), one torch thread each so the workers do not oversubscribe the cores.
+TEST_WORKERS ?= auto
+
 .PHONY: test
-test: $(VENV)/.installed ## Run the test suite (unit, property and smoke tests)
-	$(PY) -m pytest -q -m "not benchmark" $(PYTEST_ARGS)
+test: $(VENV)/.installed ## Run the test suite (unit, property and smoke tests), one file per worker process
+	OMP_NUM_THREADS=1 $(PY) -m pytest -q -m "not benchmark" -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 .PHONY: run
 run: $(VENV)/.installed ## The main job: the CPU demo study end to end (EXP=default; extra overrides in ARGS)

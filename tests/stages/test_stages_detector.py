@@ -201,5 +201,9 @@ def test_every_stage_trains_under_ddp_as_without_it(which):
     assert stage_strategy("auto", ddp) == "auto"
     fit(plain, 3, accelerator="cpu")
     ddp_trainer = dict(devices=1, strategy=stage_strategy("ddp", ddp), use_distributed_sampler=False)
-    fit(ddp, 3, accelerator="cpu", **ddp_trainer)
+    try:
+        fit(ddp, 3, accelerator="cpu", **ddp_trainer)
+    finally:  # later tests in this process must not see a process group (samplers and loggers read it)
+        if torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
     assert not changed(plain.model.state_dict(), ddp.model.state_dict())
