@@ -135,9 +135,10 @@ class FrameCache:
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp-", dir=final.parent))
         try:
+            resize = self.stored_size(stream.frame_size) != tuple(stream.frame_size)
             # iter_frames yields exactly stream.num_frames frames or raises DatasetError
             for index, frame in enumerate(iter_frames(stream, rgb=False)):
-                if self.stored_size(stream.frame_size) != tuple(stream.frame_size):
+                if resize:
                     frame = resize_to_fit(frame, self.img_size)
                 _write_jpeg(tmp / frame_filename(index), frame, self.quality)
             (tmp / MANIFEST).write_text(json.dumps(manifest), encoding="utf-8")
