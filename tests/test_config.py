@@ -2,27 +2,19 @@
 
 import dataclasses
 import shutil
-from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
+from study_factory import CONF, compose_study, config_leaves
 
-from uavfuse.config import StudyConfig, TrainerConfig, register_configs
+from uavfuse.config import StudyConfig, TrainerConfig
 from uavfuse.data.datamodule import StreamDataConfig, as_stream_config
 from uavfuse.errors import ConfigError
 from uavfuse.study.streams import stream_cfg
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 GROUPS = ("data", "model", "train", "train.baseline", "trainer", "logger", "eval", "dataset", "dataset.synth",
           "bench", "report", "plan", "paths")  # fmt: skip
-
-
-def compose_study(overrides=(), conf: Path = CONF):
-    register_configs()
-    with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides))
 
 
 @pytest.mark.parametrize("experiment", ["default", "smoke", "paper"])
@@ -57,14 +49,6 @@ def test_defaults_are_the_dataclasses_so_a_plain_mapping_gets_the_cli_values(tmp
     assert data.cache_dir == StreamDataConfig(root="x").cache_dir
 
 
-def _leaves(node, prefix=""):
-    if isinstance(node, dict):
-        for key, value in node.items():
-            yield from _leaves(value, f"{prefix}.{key}" if prefix else str(key))
-    else:
-        yield prefix, node
-
-
 @pytest.mark.parametrize("group", ["model", "train", "trainer"])
 def test_group_files_state_only_deltas(group):
     """No option of a group restates a value of the schema's default it is merged onto."""
@@ -72,7 +56,7 @@ def test_group_files_state_only_deltas(group):
     for path in sorted((CONF / group).glob("*.yaml")):
         raw = OmegaConf.to_container(OmegaConf.load(path)) or {}
         raw.pop("defaults", None)
-        for key, value in _leaves(raw):
+        for key, value in config_leaves(raw):
             default = OmegaConf.select(OmegaConf.create(base), key)
             assert value != default, f"{path.name}: {key} = {value!r} restates the default"
 

@@ -12,18 +12,17 @@ methods and report all run here.
 import dataclasses
 import json
 import math
-import sys
 from pathlib import Path
 
 import mlflow
 import pandas as pd
 import pytest
-from hydra import compose, initialize_config_dir
 from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
+from study_factory import CONF, compose_study, config_leaves
+from study_factory import run_cli as uavfuse
 
-from uavfuse import cli
-from uavfuse.config import ModelConfig, register_configs
+from uavfuse.config import ModelConfig
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.detector import YOLOv5
@@ -33,7 +32,6 @@ from uavfuse.records.schema import read_records
 
 pytestmark = pytest.mark.slow
 
-CONF = Path(__file__).resolve().parents[1] / "conf"
 PAPER = OmegaConf.load(CONF / "experiment" / "paper.yaml")
 STAGES = ("baseline", "gaussian", "evidential")
 MODALITIES = ("infrared", "visible")
@@ -75,30 +73,6 @@ def overrides(data_root: Path, cache_dir: Path) -> list[str]:
     return [*DEVICE, *(f"{k}={v}" for k, v in {**OPTIONS, **paths}.items())]
 
 
-def uavfuse(*args):
-    """Run the console script in-process; Hydra reports errors with SystemExit(1)."""
-    saved = sys.argv
-    sys.argv = ["uavfuse", *args]
-    try:
-        cli.main()
-    finally:
-        sys.argv = saved
-
-
-def compose_study(extra):
-    register_configs()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose(config_name="config", overrides=["experiment=paper", *extra])
-
-
-def leaves(node, prefix=""):
-    if isinstance(node, dict):
-        for key, value in node.items():
-            yield from leaves(value, f"{prefix}.{key}" if prefix else str(key))
-    else:
-        yield prefix, node
-
-
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     path = tmp_path_factory.mktemp("paper")
@@ -118,10 +92,10 @@ def main_job(root):
 
 
 def test_the_command_line_changes_budgets_sizes_seeds_bench_device_and_paths_only(tmp_path):
-    paper = compose_study([f"data.root={tmp_path}"])
-    ours = compose_study(overrides(tmp_path, tmp_path / "frames"))
-    base = dict(leaves(OmegaConf.to_container(paper, resolve=True)))
-    run = dict(leaves(OmegaConf.to_container(ours, resolve=True)))
+    paper = compose_study(["experiment=paper", f"data.root={tmp_path}"])
+    ours = compose_study(["experiment=paper", *overrides(tmp_path, tmp_path / "frames")])
+    base = dict(config_leaves(OmegaConf.to_container(paper, resolve=True)))
+    run = dict(config_leaves(OmegaConf.to_container(ours, resolve=True)))
     assert set(base) == set(run)
     changed = {key for key in base if base[key] != run[key]}
     allowed = {*OPTIONS, "data.cache_dir", "data.num_workers"}

@@ -6,14 +6,13 @@ One tiny synthetic split and one artifact store are shared by every test here, s
 
 import json
 import multiprocessing as mp
-import sys
 
 import mlflow
 import pandas as pd
 import pytest
 from mlflow.tracking import MlflowClient
+from study_factory import run_cli as uavfuse
 
-from uavfuse import cli
 from uavfuse.evaluation import Evaluation
 from uavfuse.study.mlflow_runs import ensure_experiment, log_evaluation
 
@@ -27,16 +26,6 @@ def root(tmp_path_factory):
         mp_.setenv("UAVFUSE_ROOT", str(path))
         mp_.chdir(path)
         yield path
-
-
-def uavfuse(*args):
-    """Run the console script in-process; Hydra reports errors with SystemExit(1)."""
-    saved = sys.argv
-    sys.argv = ["uavfuse", *args]
-    try:
-        cli.main()
-    finally:
-        sys.argv = saved
 
 
 def runs(root, study, kind="eval"):

@@ -5,22 +5,19 @@ written."""
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 from split_factory import write_tiny_split
+from study_factory import compose_study
 
 from uavfuse import cli
-from uavfuse.config import register_configs
 from uavfuse.data.datamodule import shard_size
 from uavfuse.errors import DatasetError
 from uavfuse.stages.common import steps_per_epoch
 from uavfuse.study import throughput
 from uavfuse.study.plan import sweep_plan
 
-CONF = Path(__file__).resolve().parents[2] / "conf"
 PINS = ["eval.methods=[dms]", "eval.lambdas=[1.0]", "eval.encodings=[vacuous]", "eval.theta_cls=auto"]
 PIN_LIST = "plan.train_pins=[" + ",".join(f'"{p}"' for p in PINS) + "]"
 RATE = 0.1  # images per second: the hours below are easy to check
@@ -63,9 +60,7 @@ EXPECTED = {
 
 
 def compose_plan(overrides):
-    register_configs()
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        return compose(config_name="config", overrides=list(overrides), return_hydra_config=True)
+    return compose_study(overrides, hydra=True)
 
 
 @pytest.fixture(scope="module")
