@@ -8,6 +8,7 @@ defaults:
   - train: paper
   - trainer: cpu
   - synth@dataset.synth: default
+  - degrade: null
   - _self_
   - experiment: default
   - debug: null

@@ -49,7 +49,8 @@ COMMANDS: tuple[Command, ...] = (
         ("run",),
         "config",
         "run",
-        "the main job: train, record, fuse, evaluate, benchmark, report (experiment=default|smoke|paper)",
+        "the main job: train, record, fuse, evaluate, benchmark, report (experiment=default|smoke|paper);"
+        " experiment=robustness: the trained study under corruptions",
     ),
     Command(
         ("train",),
@@ -116,8 +117,21 @@ def synth(cfg: DictConfig) -> None:
     print(f"  config_hash {summary.config_hash}")
 
 
+TASKS = ("study", "robustness")
+
+
 def run(cfg: DictConfig) -> None:
-    """``uavfuse run``: the main job (or, under ``-m``, one sweep job)."""
+    """``uavfuse run``: the main job (or, under ``-m``, one sweep job); ``task=robustness`` (``experiment=
+    robustness``) the robustness study of the trained main job instead."""
+    from uavfuse.errors import ConfigError
+
+    if cfg.task not in TASKS:
+        raise ConfigError(f"task must be one of {TASKS}, got {cfg.task!r}")
+    if cfg.task == "robustness":
+        from uavfuse.robustness import run_robustness
+
+        print(run_robustness(cfg).summary())
+        return
     from uavfuse.study import driver
 
     bench, report = driver.main_job(cfg)

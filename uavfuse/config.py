@@ -7,8 +7,8 @@ files only select a group option (``model=tiny``, ``train=demo``, …) or overri
 of code built from a plain mapping (``StreamDataModule(dict(root=...))``, ``parse_settings``) are these
 same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.datamodule.StreamDataConfig`), ``model``,
 ``train``, ``trainer``, ``logger``, ``eval``, ``dataset`` (with ``synth``), ``bench``, ``report``,
-``plan``, ``paths``; root keys ``study``, ``seeds``, ``modalities``, ``stream_workers``, ``img_size``,
-``stream_overrides``, ``phase``.
+``plan``, ``degrade``, ``robustness``, ``paths``; root keys ``task``, ``study``, ``seeds``,
+``modalities``, ``stream_workers``, ``img_size``, ``stream_overrides``, ``phase``.
 """
 
 from __future__ import annotations
@@ -153,6 +153,47 @@ class PlanConfig:
 
 
 @dataclass
+class DegradeConfig:
+    """The corruptions a robustness study evaluates under (``conf/degrade``, composable per modality:
+    ``degrade=[visible,infrared]``; ``uavfuse.degrade``): ``corruptions`` maps a scope (``visible``,
+    ``infrared``, ``both``) to corruption names, each evaluated at every one of ``severities`` (1–4;
+    severity 0, the clean frames, is always evaluated)."""
+
+    corruptions: dict[str, list[str]] = field(default_factory=dict)
+    severities: list[int] = field(default_factory=lambda: [1, 2, 3, 4])
+
+
+@dataclass
+class ViewConfig:
+    """An extra view for N-view fusion: the stream ``name`` is ``modality``'s detector shown its frames
+    under ``corruption`` (``scope/name``) at ``severity``."""
+
+    name: str = "visible_haze"
+    modality: str = "visible"
+    corruption: str = "visible/haze"
+    severity: int = 2
+
+
+@dataclass
+class RobustnessConfig:
+    """The robustness study (``task: robustness``, ``make run EXP=robustness``; ``uavfuse.robustness``):
+    the study's trained detectors under every corruption of ``degrade`` on ``split``, every
+    ``frame_stride``-th record frame, each method × ``encodings`` (× ``lambdas`` for DBF / DBF-doc), θ_cls
+    calibrated on clean val; ``extra_view`` and ``view_methods`` its N-view section; ``workers`` processes
+    run the corrupted streams' inference side by side; the report goes to ``out``."""
+
+    split: str = "test"
+    frame_stride: int = 2
+    methods: list[str] = field(default_factory=lambda: list(METHODS))
+    encodings: list[str] = field(default_factory=lambda: ["vacuous", "objectness"])
+    lambdas: list[float] = field(default_factory=lambda: [0.25, 1.0, 4.0])
+    extra_view: ViewConfig = field(default_factory=ViewConfig)
+    view_methods: list[str] = field(default_factory=lambda: ["abf", "dbf_doc"])
+    workers: int = 2
+    out: str = "${paths.reports}/robustness"
+
+
+@dataclass
 class PathsConfig:
     """Where a study reads and writes; ``root`` is ``$UAVFUSE_ROOT`` or the start directory."""
 
@@ -173,13 +214,16 @@ def _study_logger() -> LoggerConfig:
 
 @dataclass
 class StudyConfig:
-    """The root config (module docs). ``study``: the MLflow experiment and ``reports/<study>/`` folder;
+    """The root config (module docs). ``task``: what ``uavfuse run`` does — ``study`` (train, evaluate,
+    report) or ``robustness`` (the trained study under corruptions); ``study``: the MLflow experiment
+    and ``reports/<study>/`` folder;
     ``stream_workers``: processes training (seed, modality) streams side by side, the cores split
     between them; ``img_size``: network input [H, W] per modality (null = the study's IR 512×640, RGB
     640×640); ``stream_overrides``: per modality, ``data`` / ``model`` / ``train`` values that differ from
     the shared ones for that stream only; ``phase``: all | train | eval (a sweep's two phases; eval jobs
     never train)."""
 
+    task: str = "study"
     study: str = "default"
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     modalities: list[str] = field(default_factory=lambda: ["infrared", "visible"])
@@ -197,6 +241,8 @@ class StudyConfig:
     bench: BenchConfig = field(default_factory=BenchConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
     plan: PlanConfig = field(default_factory=PlanConfig)
+    degrade: DegradeConfig = field(default_factory=DegradeConfig)
+    robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)
 
 

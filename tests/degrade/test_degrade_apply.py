@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from uavfuse.degrade import corrupt, frame_maps
+from uavfuse.degrade import LOST, corrupt, frame_maps
 from uavfuse.degrade.apply import degrade_frames
 from uavfuse.errors import ConfigError
 
@@ -32,13 +32,15 @@ def test_a_per_frame_corruption_is_corrupt_of_each_frame_with_its_box():
         np.testing.assert_array_equal(got, expected)
 
 
-def test_dropout_shows_black_or_earlier_frames_as_its_map_says():
+def test_dropout_shows_no_frame_or_earlier_frames_as_its_map_says():
     out = shown("visible", ("both", "dropout"), 4)
     frame_map = frame_maps(N, "both", "dropout", 4, seed=0, sequence="s")["visible"]
     for t, got in enumerate(out):
-        expected = 0 if frame_map[t] < 0 else frame_map[t] % 250
-        assert (got == expected).all()
-    assert (frame_map < 0).any() or (frame_map != np.arange(N)).any()
+        if frame_map[t] == LOST:
+            assert got is None
+        else:
+            assert (got == frame_map[t] % 250).all()
+    assert (frame_map == LOST).any() and ((frame_map != LOST) & (frame_map != np.arange(N))).any()
 
 
 def test_offset_lags_only_the_visible_stream():

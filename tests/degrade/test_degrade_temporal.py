@@ -1,9 +1,9 @@
-"""Temporal corruptions: frame maps of dropout (black or frozen segments) and stream offset."""
+"""Temporal corruptions: frame maps of dropout (lost or frozen segments) and stream offset."""
 
 import numpy as np
 import pytest
 
-from uavfuse.degrade.temporal import BLACK, TEMPORAL, frame_maps
+from uavfuse.degrade.temporal import LOST, TEMPORAL, frame_maps
 from uavfuse.errors import ConfigError
 
 
@@ -25,12 +25,12 @@ def test_dropout_covers_its_fraction_with_black_or_frozen_segments():
         (frame_map,) = frame_maps(400, "visible", "dropout", severity, seed=1, sequence="s").values()
         changed = frame_map != np.arange(400)
         assert fraction <= changed.mean() < fraction + 15 / 400 + 0.02
-        frozen = changed & (frame_map != BLACK)
+        frozen = changed & (frame_map != LOST)
         # a frozen frame repeats an earlier frame: the last one before its segment
         assert (frame_map[frozen] < np.arange(400)[frozen]).all()
     maps = [frame_maps(400, "infrared", "dropout", 4, seed=s, sequence="s")["infrared"] for s in range(6)]
-    assert any((m == BLACK).any() for m in maps) and any(
-        ((m != BLACK) & (m != np.arange(400))).any() for m in maps
+    assert any((m == LOST).any() for m in maps) and any(
+        ((m != LOST) & (m != np.arange(400))).any() for m in maps
     )
 
 
@@ -45,7 +45,7 @@ def test_simultaneous_dropout_hits_both_streams_at_the_same_frames():
 def test_offset_lags_the_visible_stream_by_its_frames():
     for severity, lag in enumerate((0, 1, 2, 4, 8)):
         maps = frame_maps(20, "both", "offset", severity, seed=0, sequence="s")
-        np.testing.assert_array_equal(maps["infrared"], np.arange(20))
+        assert "infrared" not in maps  # unchanged
         np.testing.assert_array_equal(maps["visible"], np.maximum(np.arange(20) - lag, 0))
 
 

@@ -15,7 +15,9 @@ Batch format (``iter_split_batches`` and the validation loader): a dict with
 - ``ratio``: float64[B, 2] ``(r_w, r_h)`` and ``pad``: int64[B, 2] ``(left, top)`` as returned by
   ``letterbox``, so ``scale_boxes_to_original(boxes, ratio, pad)`` maps network-input boxes back exactly;
 - ``gt_exist``: bool[B]; ``gt_box``: float64[B, 4] ``[x, y, w, h]`` top-left in original pixels
-  (the label as read, NaN where absent).
+  (the label as read, NaN where absent);
+- ``lost`` (``iter_split_batches`` only): bool[B], the stream delivered no frame there (a corruption's
+  dropout, see ``uavfuse.degrade``); its image is all zeros and its record is the no-detection record.
 
 Meta columns are NumPy arrays on purpose: Lightning moves only tensors to the accelerator, so the
 bookkeeping stays on the host in float64.
@@ -23,19 +25,20 @@ bookkeeping stays on the host in float64.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from numbers import Integral
 
 import numpy as np
 import torch
 
-from uavfuse.data.dataset import AntiUAVDataset, check_modality
-from uavfuse.data.letterbox import letterbox
+from uavfuse.data.dataset import AntiUAVDataset, Sequence, check_modality
+from uavfuse.data.letterbox import letterbox, letterbox_geometry
 from uavfuse.data.sampling import sampled_frames
 from uavfuse.errors import ConfigError, DatasetError
 
 __all__ = [
     "DEFAULT_IMG_SIZE",
+    "FrameSource",
     "IMAGENET_MEAN",
     "IMAGENET_STD",
     "iter_split_batches",
@@ -54,6 +57,17 @@ _SCALE = torch.tensor(1.0 / (255.0 * np.asarray(IMAGENET_STD)), dtype=torch.floa
 _OFFSET = torch.tensor(np.asarray(IMAGENET_MEAN) / np.asarray(IMAGENET_STD), dtype=torch.float32)[
     :, None, None
 ]
+
+
+FrameSource = Callable[[Sequence, str, int], Iterable[np.ndarray | None]]
+"""(sequence, modality, k) → that modality's frames ``0, k, 2k, … < seq.num_frames`` as its detector is
+shown them (H×W×3 uint8 RGB, None where the stream delivers no frame); e.g.
+``uavfuse.degrade.Degradation.frames``."""
+
+
+def clean_frames(seq: Sequence, modality: str, frame_stride: int) -> Iterator[np.ndarray]:
+    """The :data:`FrameSource` of the recorded frames themselves."""
+    return seq.frames(modality, 0, seq.num_frames, frame_stride)
 
 
 def resolve_img_size(modality: str, img_size: tuple[int, int] | list[int] | None) -> tuple[int, int]:
@@ -92,8 +106,10 @@ def iter_split_batches(
     img_size: tuple[int, int],
     batch_size: int,
     frame_stride: int = 1,
+    source: FrameSource = clean_frames,
 ) -> Iterator[dict]:
-    """Yield batches (format: module doc) of every sequence's frames ``0, k, 2k, ... < seq.num_frames``.
+    """Yield batches (format: module doc) of every sequence's frames ``0, k, 2k, ... < seq.num_frames``
+    as ``source`` shows them (default: the recorded frames).
 
     Sequences in dataset order, frames ascending, each exactly once; each video is decoded sequentially
     (``seq.frames``) and at most one batch of frames is held, so memory does not grow with sequence
@@ -110,7 +126,7 @@ def iter_split_batches(
 
     def flush() -> dict:
         count = len(rows)
-        names, frames, sizes, ratios, pads, exist, boxes = zip(*rows, strict=True)
+        names, frames, sizes, ratios, pads, exist, boxes, lost = zip(*rows, strict=True)
         batch = {
             "images": to_image_tensor(buffer[:count]),
             "meta": {
@@ -121,6 +137,7 @@ def iter_split_batches(
                 "pad": np.asarray(pads, dtype=np.int64).reshape(count, 2),
                 "gt_exist": np.asarray(exist, dtype=bool),
                 "gt_box": np.asarray(boxes, dtype=np.float64).reshape(count, 4),
+                "lost": np.asarray(lost, dtype=bool),
             },
         }
         rows.clear()
@@ -130,10 +147,15 @@ def iter_split_batches(
         track = seq.track(modality)
         wanted = sampled_frames(seq.num_frames, frame_stride)
         decoded = 0
-        for t, frame in zip(wanted, seq.frames(modality, 0, seq.num_frames, frame_stride), strict=False):
-            img, ratio, pad = letterbox(frame, (height, width), auto=False)
-            buffer[len(rows)] = img
-            rows.append((seq.name, t, frame.shape[1::-1], ratio, pad, track.exist[t], track.boxes[t]))
+        for t, frame in zip(wanted, source(seq, modality, frame_stride), strict=False):
+            if frame is None:  # no frame arrived: a blank input, flagged, in the recorded frame's geometry
+                size = track.frame_size
+                _, ratio, pad, _ = letterbox_geometry(size, (height, width))
+                buffer[len(rows)] = 0
+            else:
+                size = frame.shape[1::-1]
+                buffer[len(rows)], ratio, pad = letterbox(frame, (height, width), auto=False)
+            rows.append((seq.name, t, size, ratio, pad, track.exist[t], track.boxes[t], frame is None))
             decoded += 1
             if len(rows) == batch_size:
                 yield flush()

@@ -5,13 +5,14 @@
 :mod:`uavfuse.degrade.apply` streams one modality's frames under either kind (:func:`degrade_frames`).
 """
 
-from uavfuse.degrade.apply import degrade_frames
+from uavfuse.degrade.apply import Degradation, degrade_frames
 from uavfuse.degrade.corruptions import CORRUPTIONS, SEVERITIES, Corruption, corrupt
-from uavfuse.degrade.temporal import BLACK, TEMPORAL, frame_maps
+from uavfuse.degrade.temporal import LOST, TEMPORAL, frame_maps
 
 __all__ = [
-    "BLACK",
+    "LOST",
     "CORRUPTIONS",
+    "Degradation",
     "SEVERITIES",
     "TEMPORAL",
     "Corruption",

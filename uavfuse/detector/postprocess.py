@@ -256,17 +256,21 @@ def select_detection(
     ratio: Tensor | tuple[float, float] | None = None,
     pad: Tensor | tuple[float, float] | None = None,
     orig_shape: tuple[int, int] | None = None,
+    lost: Tensor | None = None,
 ) -> FrameDetections:
     """The frame-level detection of each image: the maximum-confidence NMS survivor.
 
     ``ratio``/``pad`` ((x, y) pairs, or [B, 2] per image, from ``letterbox``) map the box and the
     variances to original-image pixels; ``orig_shape`` (H, W) also clips the box to the image.
     σ̂² is computed in input pixels before any mapping (module docs). IoU threshold and max_det do
-    not change the top survivor, so they are not parameters here.
+    not change the top survivor, so they are not parameters here. ``lost`` bool [B] marks images that
+    never arrived (a dropout): they have no detection.
     """
     flat = flatten_predictions(out, model)
     batch = flat.conf.shape[0]
     cand = flat.conf > conf_thres
+    if lost is not None:
+        cand &= ~lost.to(cand.device)[:, None]
     detected = cand.any(1)
     best = flat.conf.masked_fill(~cand, -math.inf).argmax(1, keepdim=True)  # [B, 1]
     rows = torch.arange(batch, device=flat.conf.device)
@@ -321,6 +325,7 @@ def detect_frames(
     Returns the :class:`FrameDetections` with box and variances mapped to original pixels and the box as
     a float64 [B, 4] top-left ``[x, y, w, h]`` array clipped to each frame ``meta["orig_size"]`` (W, H)
     (the GT convention of the labels and of :mod:`uavfuse.metrics`; NaN rows where nothing was detected).
+    Frames flagged in ``meta["lost"]`` (when present) have no detection.
     """
     out = model(images.contiguous(memory_format=torch.channels_last))
     frames = select_detection(
@@ -329,6 +334,7 @@ def detect_frames(
         conf_thres=conf_thres,
         ratio=torch.as_tensor(meta["ratio"], dtype=torch.float32, device=images.device),
         pad=torch.as_tensor(meta["pad"], dtype=torch.float32, device=images.device),
+        lost=torch.as_tensor(meta["lost"]) if "lost" in meta else None,
     )
     center = frames.box_xywh.double().cpu().numpy()
     size = np.asarray(meta["orig_size"], dtype=np.float64)

@@ -4,7 +4,10 @@
 every ``frame_stride``-th paired frame of every sequence, letterboxed full frames), runs the detector in
 float32 under ``torch.inference_mode`` in batches, reads the selected detection of each frame
 (:func:`uavfuse.detector.detect_frames`; NMS IoU and max_det cannot change the top survivor) and returns
-the records (schema: :mod:`uavfuse.records.schema`, validated when written). Frames are counted on the
+the records (schema: :mod:`uavfuse.records.schema`, validated when written). ``source`` shows the
+detector other frames than the recorded ones (e.g. a corruption's, ``uavfuse.degrade``); a frame it
+does not deliver (``meta["lost"]``) gets the no-detection record: the stream reports nothing there,
+so its opinion is vacuous. Frames are counted on the
 console (:class:`uavfuse.console.Progress`: plain lines with frames/s; a bar in an interactive process).
 """
 
@@ -19,7 +22,7 @@ import torch
 from uavfuse.console import Progress
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import sampled_frames
-from uavfuse.data.stream import iter_split_batches, normalise_images
+from uavfuse.data.stream import FrameSource, clean_frames, iter_split_batches, normalise_images
 from uavfuse.detector import detect_frames
 from uavfuse.records.schema import ATTRIBUTES
 
@@ -46,9 +49,12 @@ def predict_split(
     conf_thres: float,
     device: torch.device,
     label: str | None = None,
+    source: FrameSource = clean_frames,
+    progress: bool = True,
 ) -> pd.DataFrame:
-    """Records (schema of :mod:`uavfuse.records.schema`, not yet validated) of every streamed frame;
-    ``label`` names the stream in the console lines (default: ``modality``)."""
+    """Records (schema of :mod:`uavfuse.records.schema`, not yet validated) of every streamed frame
+    of ``source`` (module docs); ``label`` names the stream in the console lines (default: ``modality``),
+    ``progress`` False prints none."""
     model = model.to(device, memory_format=torch.channels_last).eval()
     total = sum(int(sampled_frames(seq.num_frames, frame_stride).size) for seq in dataset)
     columns: dict[str, list[np.ndarray]] = {}
@@ -57,20 +63,25 @@ def predict_split(
     def add(name: str, value: Any) -> None:
         columns.setdefault(name, []).append(np.asarray(value))
 
-    progress = Progress(label or modality, f"records {dataset.split}", total, "frames")
-    with torch.inference_mode(), progress:
+    counter = Progress(label or modality, f"records {dataset.split}", total, "frames", show=progress)
+    with torch.inference_mode(), counter:
         for batch in iter_split_batches(
-            dataset, modality, img_size=img_size, batch_size=batch_size, frame_stride=frame_stride
+            dataset,
+            modality,
+            img_size=img_size,
+            batch_size=batch_size,
+            frame_stride=frame_stride,
+            source=source,
         ):
             meta = batch["meta"]
             images = normalise_images(batch["images"].to(device))
             frames, box = detect_frames(model, images, meta, conf_thres)
-            det = frames.detected.cpu().numpy()
             f64 = {
                 name: getattr(frames, name).double().cpu().numpy()
                 for name in frames._fields
                 if name != "detected"
             }
+            det = frames.detected.cpu().numpy()
             sequences.extend(meta["sequence"])
             add("frame", meta["frame"])
             add("gt_exist", meta["gt_exist"])
@@ -85,7 +96,7 @@ def predict_split(
             add("sigma2", f64["sigma2"])
             add("var", f64["var_xywh"])
             add("orig_size", meta["orig_size"])
-            progress.advance(len(det))
+            counter.advance(len(det))
     cat = {name: np.concatenate(parts) for name, parts in columns.items()}
     gt, box, var, size = cat["gt_box"], cat["box"], cat["var"], cat["orig_size"]
     gt = np.where(cat["gt_exist"][:, None], gt, np.nan)

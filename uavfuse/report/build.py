@@ -314,7 +314,7 @@ def _superseded_section(study: StudyRuns) -> str:
     return text
 
 
-def _replace_dir(tmp: Path, out: Path) -> None:
+def replace_dir(tmp: Path, out: Path) -> None:
     """Move the finished ``tmp`` folder to ``out``, replacing an existing one only at the end."""
     old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
     if out.exists():
@@ -368,7 +368,7 @@ def build_report(
         parts.append("## Figures\n")
         parts += [f"### {title}\n\n{text}\n" for _, title, text in figure_lines]
         (tmp / "report.md").write_text("\n".join(parts), encoding="utf-8")
-        _replace_dir(tmp, out)
+        replace_dir(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

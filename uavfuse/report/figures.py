@@ -34,7 +34,7 @@ from .tables import DISPLAY
 
 GRID_POINTS = 101
 SIGMA2_BINS = 40
-_COLOURS = dict(zip(METHODS, [f"C{i}" for i in range(len(METHODS))], strict=True))
+COLOURS = dict(zip(METHODS, [f"C{i}" for i in range(len(METHODS))], strict=True))
 
 
 class NoData(ValueError):
@@ -76,14 +76,14 @@ def band(curves: Sequence[pd.DataFrame], x: str, y: str, points: int = GRID_POIN
     return grid, values.mean(axis=0), std
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def save_figure(fig: Figure, path: Path) -> Path:
     FigureCanvasAgg(fig)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     return path
 
 
-def _plot_band(ax, grid, mean, std, colour, label, **line):
+def plot_band(ax, grid, mean, std, colour, label, **line):
     ax.plot(grid, mean, color=colour, label=label, **line)
     if np.isfinite(std).any():
         ax.fill_between(grid, mean - std, mean + std, color=colour, alpha=0.2, linewidth=0)
@@ -101,19 +101,19 @@ def sparsification_figure(
     fig = Figure(figsize=(11, 4.2), layout="constrained")
     left, right = fig.subplots(1, 2)
     for method, frames in curves.items():
-        colour = _COLOURS.get(method, "k")
+        colour = COLOURS.get(method, "k")
         grid, curve, curve_std = band(frames, "fraction", "curve")
         _, oracle, oracle_std = band(frames, "fraction", "oracle")
-        _plot_band(left, grid, curve, curve_std, colour, _label(method, frames))
-        _plot_band(left, grid, oracle, oracle_std, colour, None, linestyle="--", linewidth=0.8)
+        plot_band(left, grid, curve, curve_std, colour, _label(method, frames))
+        plot_band(left, grid, oracle, oracle_std, colour, None, linestyle="--", linewidth=0.8)
         gaps = [f.assign(gap=f["curve"] - f["oracle"]) for f in frames]
-        _plot_band(right, *band(gaps, "fraction", "gap"), colour, _label(method, frames))
+        plot_band(right, *band(gaps, "fraction", "gap"), colour, _label(method, frames))
     left.set(xlabel="fraction of frames removed (by σ̂², largest first)", ylabel="mean error 1 − IoU")
     left.set_title(f"Sparsification ({split}); dashed = oracle")
     right.set(xlabel="fraction of frames removed", ylabel="curve − oracle")
     right.set_title("Sparsification error (area = AUSE_σ)")
     left.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def reliability_bins(frames: Sequence[pd.DataFrame]) -> pd.DataFrame:
@@ -143,7 +143,7 @@ def reliability_figure(tables: Mapping[str, Sequence[pd.DataFrame]], path: Path,
     axes = np.atleast_1d(fig.subplots(rows, cols, sharex=True, sharey=True)).ravel()
     for ax, method in zip(axes, methods, strict=False):
         bins = reliability_bins(tables[method])
-        colour = _COLOURS.get(method, "k")
+        colour = COLOURS.get(method, "k")
         ax.bar(
             bins["bin_lo"],
             bins["accuracy"],
@@ -168,7 +168,7 @@ def reliability_figure(tables: Mapping[str, Sequence[pd.DataFrame]], path: Path,
         ax.set_axis_off()
     fig.supxlabel(f"confidence ({split})")
     fig.supylabel("accuracy")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def sigma2_figure(samples: Mapping[str, Sequence[pd.DataFrame]], path: Path, split: str = "val") -> Path:
@@ -200,7 +200,7 @@ def sigma2_figure(samples: Mapping[str, Sequence[pd.DataFrame]], path: Path, spl
             fontsize=9,
         )
         ax.set(xlabel="σ̂² (log scale)", ylabel="fraction of the outcome's frames")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def theta_figure(sweeps: Mapping[str, Sequence[pd.DataFrame]], path: Path) -> Path:
@@ -209,14 +209,14 @@ def theta_figure(sweeps: Mapping[str, Sequence[pd.DataFrame]], path: Path) -> Pa
     fig = Figure(figsize=(6, 4), layout="constrained")
     ax = fig.subplots()
     for method, frames in sweeps.items():
-        _plot_band(
+        plot_band(
             ax,
             *band(frames, "theta", "acc"),
-            _COLOURS.get(method, "k"),
+            COLOURS.get(method, "k"),
             _label(method, frames),
             marker="o",
             markersize=2,
         )
     ax.set(xlabel="θ_cls", ylabel="Acc (val)", title="θ_cls sweep (val)")
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -8,9 +8,15 @@ records only train the gate, every ``data.frame_stride × train.gate.record_stri
 ``model.conf_thres``. The meta records the wall time of the whole split (``seconds``), which Table 7's
 FPS (val, test) reads.
 
+Under a corruption (``degradation``, :class:`uavfuse.degrade.Degradation`, evaluation only) the
+detector is shown the corrupted frames, and the key's config gains the degradation; one that does not
+touch this stream (another modality's, or severity 0) is the clean records' key, so nothing is
+computed twice.
+
 Artifact key: stage ``records``, config = the dataset's content fingerprint, modality, input size, frame
-stride, split and confidence threshold; upstream = the weights artifact. The weights must come from a
-network with both heads (the evidential stage), since a record needs an opinion and a variance.
+stride, split and confidence threshold (and the degradation, if any); upstream = the weights artifact.
+The weights must come from a network with both heads (the evidential stage), since a record needs an
+opinion and a variance.
 """
 
 from __future__ import annotations
@@ -24,7 +30,8 @@ from omegaconf import DictConfig
 
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.fingerprint import dataset_fingerprint
-from uavfuse.data.stream import resolve_img_size
+from uavfuse.data.stream import clean_frames, resolve_img_size
+from uavfuse.degrade import Degradation
 from uavfuse.detector import resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.records.inference import predict_split
@@ -40,31 +47,47 @@ def records_stride(settings: Settings, split: str) -> int:
     return settings.data.frame_stride * (settings.train.gate.record_stride if split == "train" else 1)
 
 
-def records_config(settings: Settings, modality: str, split: str) -> dict[str, Any]:
-    """What a records artifact depends on besides its weights (the artifact key's config)."""
+def records_config(
+    settings: Settings,
+    modality: str,
+    split: str,
+    degradation: Degradation | None = None,
+    subsample: int = 1,
+) -> dict[str, Any]:
+    """What a records artifact depends on besides its weights (the artifact key's config): every
+    ``subsample``-th of the split's record frames, under ``degradation`` where it touches ``modality``."""
     data = settings.data
-    return {
+    config = {
         "dataset": dataset_fingerprint(data.root),
         "modality": modality,
         "img_size": list(resolve_img_size(modality, data.img_size)),
-        "frame_stride": records_stride(settings, split),
+        "frame_stride": records_stride(settings, split) * subsample,
         "split": split,
         "conf_thres": settings.model.conf_thres,
     }
+    if degradation is not None and degradation.touches(modality):
+        config["degradation"] = degradation.key()
+    return config
 
 
 def infer_stream(
-    cfg: DictConfig | Mapping[str, Any],
+    cfg: DictConfig | Mapping[str, Any] | Settings,
     modality: str,
     split: str,
     weights: Artifact,
     store: ArtifactStore,
+    *,
+    degradation: Degradation | None = None,
+    subsample: int = 1,
+    progress: bool = True,
 ) -> Artifact:
     """Records of ``modality`` on ``split`` from the detector in ``weights`` (an evidential-stage artifact),
-    built once per (config, weights) and reused. Payload ``records.parquet``; meta ``result``:
-    ``modality``, ``split``, ``frames``, ``weights_stage``, ``seconds``, ``frames_per_s``."""
+    built once per (config, weights) and reused; ``degradation`` and ``subsample`` as in
+    :func:`records_config`, ``progress`` False prints no console lines. Payload ``records.parquet``; meta
+    ``result``: ``modality``, ``split``, ``frames``, ``weights_stage``, ``seconds``, ``frames_per_s``."""
     settings = parse_settings(cfg)
-    config = records_config(settings, modality, split)
+    config = records_config(settings, modality, split, degradation, subsample)
+    source = degradation.frames if "degradation" in config else clean_frames
     model_cfg = weights.meta["result"].get("model", {})
     if not (model_cfg.get("gaussian") and model_cfg.get("evidential")):
         raise ConfigError(
@@ -87,6 +110,8 @@ def infer_stream(
             conf_thres=config["conf_thres"],
             device=resolve_device(settings.trainer.accelerator),
             label=modality if seed is None else f"{modality} seed {seed}",
+            source=source,
+            progress=progress,
         )
         write_records(records, workdir / RECORDS_FILE)
         seconds = time.perf_counter() - started

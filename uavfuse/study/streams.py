@@ -2,18 +2,13 @@
 
 Every output is an artifact (``uavfuse.study.artifacts``), so a second invocation, or an evaluation
 job of a sweep, reuses what exists and trains nothing. :func:`build_streams` trains the streams side
-by side in spawned processes (``stream_workers``); :func:`train_seed` then collects (or builds, in
-process) a seed's records on every split and a gate per encoding.
+by side in spawned processes (``stream_workers``, :mod:`uavfuse.study.workers`); :func:`train_seed`
+then collects (or builds, in process) a seed's records on every split and a gate per encoding.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-import os
-import threading
-import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 from omegaconf import DictConfig, OmegaConf
@@ -22,10 +17,10 @@ from uavfuse.errors import ConfigError
 from uavfuse.evaluation import SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
-from uavfuse.stages.common import quiet_lightning
 from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
 from uavfuse.study.training import parse_settings, train_gate, train_precision, train_stream
+from uavfuse.study.workers import run_in_workers
 
 RECORD_SPLITS = ("train", "val", "test")
 
@@ -96,34 +91,16 @@ def stream_is_built(cfg: DictConfig, modality: str, seed: int, store: ArtifactSt
     return True
 
 
-def _die_with_parent(parent: int) -> None:
-    """Pool initializer: a daemon thread ends this worker once ``parent``, the study process, is no
-    longer its parent (it died, even by SIGKILL), so a killed main job leaves no trainer running; the
-    stage resumes from its last checkpoint on the next run."""
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
-
-
-def _build_stream_process(cfg: dict, modality: str, seed: int, store_root: str, threads: int) -> None:
-    import torch
-
-    multiprocessing.set_start_method(None, force=True)  # data workers fork as in a plain run, not spawn
-    quiet_lightning()
-    torch.set_num_threads(threads)
+def _build_stream_process(cfg: dict, modality: str, seed: int, store_root: str) -> None:
     build_stream(OmegaConf.create(cfg), modality, seed, ArtifactStore(store_root))
 
 
 def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
-    """Build every (seed, modality) stream of ``cfg`` in ``cfg.stream_workers`` spawned processes, each
-    with an equal share of this process's cores as torch threads (small convolutions scale poorly over
-    threads, so on a 2-core CPU two single-threaded streams train about 1.4× faster than one after the
-    other). A no-op for one worker or when everything is built: :func:`train_seed` then builds (or
-    reuses) the streams in process. The artifact store's locks keep concurrent builders apart."""
+    """Build every (seed, modality) stream of ``cfg`` in ``cfg.stream_workers`` spawned processes
+    (:func:`uavfuse.study.workers.run_in_workers`: two single-threaded streams train about 1.4× faster
+    than one after the other on a 2-core CPU). A no-op for one worker or when everything is built:
+    :func:`train_seed` then builds (or reuses) the streams in process. The artifact store's locks keep
+    concurrent builders apart."""
     workers = cfg.get("stream_workers")
     workers = 1 if workers is None else int(workers)
     if workers < 1:
@@ -135,22 +112,12 @@ def build_streams(cfg: DictConfig, store: ArtifactStore) -> None:
     workers = min(workers, len(tasks))
     if workers <= 1:
         return
-    threads = max(1, len(os.sched_getaffinity(0)) // workers)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     # every process trains with this process's answer to train.precision=auto (keys agree)
     first = stream_cfg(cfg, tasks[0][0])
     resolved["train"]["precision"] = train_precision(parse_settings(first), tasks[0][0]).value
-    context = multiprocessing.get_context("spawn")
-    watch = {"initializer": _die_with_parent, "initargs": (os.getpid(),)}
-    with ProcessPoolExecutor(workers, mp_context=context, **watch) as pool:
-        root = str(store.root)
-        futures = [pool.submit(_build_stream_process, resolved, m, seed, root, threads) for m, seed in tasks]
-        try:
-            for future in futures:
-                future.result()
-        except BaseException:  # a failed or interrupted stream stops the queue (running ones finish)
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+    root = str(store.root)
+    run_in_workers(_build_stream_process, [(resolved, m, seed, root) for m, seed in tasks], workers)
 
 
 def train_seed(

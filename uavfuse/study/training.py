@@ -112,9 +112,12 @@ def _group(cfg: Any, name: str, schema: type) -> Any:
         raise ConfigError(f"config group {name!r}: {err}") from err
 
 
-def parse_settings(cfg: DictConfig | Mapping[str, Any]) -> Settings:
+def parse_settings(cfg: DictConfig | Mapping[str, Any] | Settings) -> Settings:
     """Validate the ``data``, ``model``, ``train``, ``trainer`` and ``logger`` groups of ``cfg``
-    (``train.precision`` as given: ``auto`` stays unresolved, see :func:`train_precision`)."""
+    (``train.precision`` as given: ``auto`` stays unresolved, see :func:`train_precision`); Settings
+    already parsed are returned as they are."""
+    if isinstance(cfg, Settings):
+        return cfg
     if isinstance(cfg, Mapping):
         cfg = OmegaConf.create(dict(cfg))
     if cfg.get("data") is None:

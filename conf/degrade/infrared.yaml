@@ -1,0 +1,3 @@
+# The thermal camera's corruptions (uavfuse.degrade).
+corruptions:
+  infrared: [crossover, noise, blur, decoys, dropout]
