@@ -210,3 +210,85 @@ def test_four_parallel_jobs_lose_no_run(tmp_path):
     assert [p.exitcode for p in procs] == [0, 0, 0, 0]
     logged = MlflowClient(uri).search_runs([experiment_id])
     assert sorted(int(r.data.tags["seed"]) for r in logged) == [0, 1, 2, 3]
+
+
+ROBUSTNESS = (
+    "run",
+    "experiment=smoke",
+    "task=robustness",
+    "degrade=[infrared,both]",
+    "degrade.severities=[4]",
+    "robustness.encodings=[vacuous]",
+    "robustness.frame_stride=2",
+)
+
+
+def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job, capsys):
+    trained = set(artifact_dirs(main_job))
+    uavfuse(*ROBUSTNESS)
+    built = set(artifact_dirs(main_job))
+    stages = {
+        p.parent.name for p in (main_job / "artifacts").glob("*/*") if p.name not in trained and p.is_dir()
+    }
+    assert stages == {"records"}  # the corrupted streams' records; nothing trained
+    out = main_job / "reports" / "robustness"
+    tidy = pd.read_csv(out / "tables" / "robustness.csv")
+    assert list(tidy.columns) == [
+        "corruption",
+        "modality",
+        "severity",
+        "split",
+        "method",
+        "encoding",
+        "lambda",
+        "metric",
+        "mean",
+        "std",
+        "n",
+    ]
+    assert set(zip(tidy.modality, tidy.corruption, strict=True)) == {
+        ("infrared", n) for n in ("crossover", "noise", "blur", "decoys", "dropout")
+    } | {("both", "offset"), ("both", "dropout")}
+    assert set(tidy.severity) == {0, 4} and set(tidy.split) == {"test"} and set(tidy.n) <= {0, 2}
+    assert (tidy[tidy.metric == "acc"].n == 2).all()  # C p99 is undefined where no pair ever detects
+    assert {"acc", "ap50", "ece", "conflict_p99", "u_fused_median"} <= set(tidy.metric)
+    assert set(tidy[tidy.method == "dbf"]["lambda"]) == {0.25, 1.0, 4.0}
+    # an infrared corruption leaves the RGB stream's own metrics exactly as clean
+    rgb = tidy[(tidy.method == "rgb") & (tidy.modality == "infrared")].set_index(
+        ["corruption", "metric", "severity"]
+    )
+    clean, corrupted = rgb.xs(0, level="severity")["mean"], rgb.xs(4, level="severity")["mean"]
+    pd.testing.assert_series_equal(clean, corrupted, check_exact=True, check_names=False)
+    paired = pd.read_csv(out / "tables" / "paired_differences.csv")
+    assert set(paired.comparison) == {"dbf_minus_abf", "dbf_doc_minus_abf"} and "sign_agree" in paired
+    views = pd.read_csv(out / "tables" / "n_views.csv")
+    assert set(views.views) == {"2 streams", "3 views (+visible_haze)"} and set(views.method) == {
+        "abf",
+        "dbf_doc",
+    }
+    for name in ("robustness", "paired_differences", "n_views"):
+        assert (out / "tables" / f"{name}.md").is_file() and (out / "tables" / f"{name}.tex").is_file()
+    assert sorted(p.name for p in (out / "figures").glob("*.png")) == [
+        "acc_severity_vacuous.png",
+        "conflict_distribution.png",
+        "u_fused_right_wrong.png",
+    ]
+    findings = (out / "findings.md").read_text()
+    assert "## DBF and DBF-doc against ABF" in findings and "## N views" in findings
+    assert len(runs(main_job, "smoke", "robustness")) == 1
+    # a rerun computes nothing again
+    capsys.readouterr()
+    uavfuse(*ROBUSTNESS)
+    assert "records     starts" not in capsys.readouterr().out and set(artifact_dirs(main_job)) == built
+
+
+def test_the_robustness_study_without_a_main_job_says_to_run_it(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("UAVFUSE_ROOT", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    uavfuse("data", "synth", "synth=tiny", f"out={tmp_path}/data/synth/tiny")
+    with pytest.raises(SystemExit) as exit_info:
+        uavfuse("run", "experiment=smoke", "task=robustness", "degrade=[visible]")
+    assert exit_info.value.code == 1
+    error = capsys.readouterr().err
+    assert "the robustness study retrains nothing: run the main job first (make run)" in error
+    assert not (tmp_path / "artifacts").exists() or not any((tmp_path / "artifacts").glob("*/*"))

@@ -7,20 +7,21 @@ the streams; for ``gated`` the gate MLP's two linear layers are added, counted t
 frame for 4→16→1). The fusion operators, DMS selection and the output gate are elementwise work of a few
 tens of FLOPs per frame; like batch norm and activations in ``flops`` they are not counted (≈ 0 GFLOPs).
 
-**End-to-end FPS.** One *iteration* processes one frame (batch-1 latency, frame by frame as a streaming
-system would) or ``batch_size`` frames per stream (batched throughput) through the stages of :data:`STAGES`:
+**End-to-end FPS.** One *iteration* processes one frame (batch-1 latency, frame by frame as a streaming system
+would) or ``batch_size`` frames per stream (batched throughput) through the stages of :data:`STAGES`:
 ``decode`` (the next frame(s) of each stream the method needs, decoded from the dataset's videos by
-``Sequence.frames``, cycling through the split's sequences in order, each stream on its own reader, so
-paired alignment is not kept, which does not change the cost), ``preprocess`` (letterbox to the stream's
-input size, copy to the device, ImageNet normalisation there), ``forward`` (one network per stream, float32,
-optionally bf16 autocast), ``postprocess`` (``select_detection``: the selected detection, box and variances
-mapped back to original pixels) and ``fusion`` (:func:`uavfuse.fusion.methods.decide`, the code the
-evaluation runs: the streams' opinions, the method's operator, DMS selection and the output gate, vectorised
-in torch over the batch on the device). Everything runs under ``torch.inference_mode``; on CUDA each stage
-boundary calls ``torch.cuda.synchronize`` before the clock (``time.perf_counter``) is read. Every method
-first runs ``warmup`` untimed iterations per mode; then ``repeats`` timed iterations run round-robin over
-the methods, so all methods see the same machine state. Per method and mode the median iteration time gives
-``fps = frames per iteration / median time``; per-stage costs are medians too.
+``Sequence.frames``, cycling through the split's sequences in order, each stream on its own reader, so paired
+alignment is not kept, which does not change the cost), ``preprocess`` (letterbox to the stream's input size,
+copy to the device, ImageNet normalisation there), ``forward`` (one network per stream, batch norm folded into
+its convolutions, float32, optionally bf16 autocast), ``postprocess`` (``select_detection``: the selected
+detection, box and variances mapped back to original pixels) and ``fusion``
+(:func:`uavfuse.fusion.methods.decide`, the code the evaluation runs: the streams' opinions, the method's
+operator, DMS selection and the output gate, vectorised in torch over the batch on the device). Everything
+runs under ``torch.inference_mode``; on CUDA each stage boundary calls ``torch.cuda.synchronize`` before the
+clock (``time.perf_counter``) is read. Every method first runs ``warmup`` untimed iterations per mode; then
+``repeats`` timed iterations run round-robin over the methods, so all methods see the same machine state. Per
+method and mode the median iteration time gives ``fps = frames per iteration / median time``; per-stage costs
+are medians too.
 
 **Summary scalars** (batch-1 latency mode, from the same run): ``dual_single_ratio`` = dual-stream time per
 frame ÷ (IR time + RGB time per frame) and ``dual_slowest_ratio`` = dual ÷ the slower single stream, the
@@ -50,7 +51,7 @@ from torch.utils.flop_counter import FlopCounterMode
 from uavfuse.data.dataset import AntiUAVDataset, check_modality
 from uavfuse.data.letterbox import letterbox
 from uavfuse.data.stream import normalise_images, resolve_img_size, to_image_tensor
-from uavfuse.detector import YOLOv5, count_parameters, flops, resolve_device, select_detection
+from uavfuse.detector import YOLOv5, count_parameters, flops, inference_copy, resolve_device, select_detection
 from uavfuse.detector.model import NETWORK_STRIDE
 from uavfuse.detector.postprocess import FrameDetections
 from uavfuse.errors import ConfigError, DatasetError
@@ -409,7 +410,7 @@ def run_bench(
     dataset = AntiUAVDataset(root, split)
     sources = {m: cycle_frames(dataset, m) for m in needed}
     pipeline = StreamingPipeline(
-        models={m: net.to(dev).eval() for m, net in nets.items()},
+        models={m: inference_copy(net).to(dev) for m, net in nets.items()},
         hw=hw,
         sources=sources,
         device=dev,

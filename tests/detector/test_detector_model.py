@@ -10,7 +10,7 @@ from torch import nn
 
 from uavfuse.detector.anchors import default_anchors
 from uavfuse.detector.checkpoint import load_yolov5_state_dict
-from uavfuse.detector.model import YOLOv5, count_parameters, flops
+from uavfuse.detector.model import YOLOv5, count_parameters, flops, inference_copy
 from uavfuse.errors import ConfigError
 
 BN = ("weight", "bias", "running_mean", "running_var", "num_batches_tracked")
@@ -398,3 +398,24 @@ def test_load_errors_name_the_file(tmp_path, yolov5n):
     torch.save([torch.zeros(1)], path)
     with pytest.raises(ConfigError, match="ckpt.pt: expected a state_dict"):
         load_yolov5_state_dict(tiny(), path)
+
+
+def test_the_inference_copy_folds_batch_norm_and_keeps_the_outputs():
+    torch.manual_seed(3)
+    model = YOLOv5.variant("tiny", levels=(3, 4), gaussian=True, evidential=True)
+    for module in model.modules():  # non-trivial running statistics and affine parameters
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.running_mean.uniform_(-0.5, 0.5)
+            module.running_var.uniform_(0.5, 2.0)
+            torch.nn.init.uniform_(module.weight, 0.5, 1.5)
+            torch.nn.init.uniform_(module.bias, -0.2, 0.2)
+    model.eval()
+    fused = inference_copy(model)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # the original is untouched
+    x = torch.randn(2, 3, 64, 96)
+    with torch.no_grad():
+        want, got = model(x), fused(x)
+    for name in ("raw", "log_var", "evidence"):
+        for a, b in zip(getattr(want, name), getattr(got, name), strict=True):
+            torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4)

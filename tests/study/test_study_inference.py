@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from detector_factory import ANCHORS, confident_model
 from split_factory import SIZES, write_tiny_split
 
 from uavfuse.data import AntiUAVDataset
@@ -19,20 +20,6 @@ from uavfuse.study import inference as infer
 from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.inference import infer_stream
 from uavfuse.study.training import WEIGHTS_FILE
-
-ANCHORS = [[[6, 6], [8, 8], [10, 10]], [[12, 12], [16, 16], [20, 20]]]
-
-
-def confident_model() -> YOLOv5:
-    """Random tiny detector whose objectness and uav evidence are pushed up, so every frame detects."""
-    torch.manual_seed(0)
-    model = YOLOv5.variant("tiny", levels=(3, 4), anchors=ANCHORS, gaussian=True, evidential=True)
-    with torch.no_grad():
-        for conv in model.detect.m:
-            conv.bias.view(model.num_anchors, -1)[:, 4] = 4.0
-        for conv in model.detect.evi:
-            conv.bias.view(model.num_anchors, 2)[:, 0] = 8.0
-    return model.eval()
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ from uavfuse.detector.model import (
     YOLOv5,
     count_parameters,
     flops,
+    inference_copy,
 )
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "default_anchors",
     "fit_anchors",
     "flops",
+    "inference_copy",
     "load_yolov5_state_dict",
 ]
 

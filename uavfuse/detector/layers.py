@@ -27,6 +27,29 @@ class Conv(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         return self.act(self.bn(self.conv(x)))
 
+    def fold_batch_norm(self) -> None:
+        """Fold the batch norm's eval-mode affine map (running statistics) into the convolution, in place:
+        the same outputs up to float rounding, one op fewer per layer; for inference only (the layer then
+        has no ``bn`` statistics to train and no longer matches a reference ``state_dict``)."""
+        if isinstance(self.bn, nn.Identity):
+            return
+        bn, conv = self.bn, self.conv
+        scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+        folded = nn.Conv2d(
+            conv.in_channels,
+            conv.out_channels,
+            conv.kernel_size,
+            conv.stride,
+            conv.padding,
+            dilation=conv.dilation,
+            groups=conv.groups,
+            bias=True,
+        ).to(conv.weight.device, conv.weight.dtype)
+        with torch.no_grad():
+            folded.weight.copy_(conv.weight * scale.view(-1, 1, 1, 1))
+            folded.bias.copy_(bn.bias - bn.running_mean * scale)
+        self.conv, self.bn = folded, nn.Identity()
+
 
 class Bottleneck(nn.Module):
     """1×1 Conv → 3×3 Conv with hidden width ``int(c2 * e)``; residual add iff ``shortcut and c1 == c2``."""

@@ -1,14 +1,15 @@
 """Inference to records: a detector streamed over one split's frames → that stream's per-frame records.
 
 :func:`predict_split` streams the split's frames in order (:func:`uavfuse.data.stream.iter_split_batches`:
-every ``frame_stride``-th paired frame of every sequence, letterboxed full frames), runs the detector in
-float32 under ``torch.inference_mode`` in batches, reads the selected detection of each frame
-(:func:`uavfuse.detector.detect_frames`; NMS IoU and max_det cannot change the top survivor) and returns
-the records (schema: :mod:`uavfuse.records.schema`, validated when written). ``source`` shows the
-detector other frames than the recorded ones (e.g. a corruption's, ``uavfuse.degrade``); a frame it
-does not deliver (``meta["lost"]``) gets the no-detection record: the stream reports nothing there,
-so its opinion is vacuous. Frames are counted on the
-console (:class:`uavfuse.console.Progress`: plain lines with frames/s; a bar in an interactive process).
+every ``frame_stride``-th paired frame of every sequence, letterboxed full frames), runs the detector (batch
+norm folded into its convolutions, :func:`uavfuse.detector.inference_copy`) in float32 under
+``torch.inference_mode`` in batches, reads the selected detection of each frame
+(:func:`uavfuse.detector.detect_frames`; NMS IoU and max_det cannot change the top survivor) and returns the
+records (schema: :mod:`uavfuse.records.schema`, validated when written). ``source`` shows the detector other
+frames than the recorded ones (e.g. a corruption's, ``uavfuse.degrade``); a frame it does not deliver
+(``meta["lost"]``) gets the no-detection record: the stream reports nothing there, so its opinion is vacuous.
+Frames are counted on the console (:class:`uavfuse.console.Progress`: plain lines with frames/s; a bar in an
+interactive process).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from uavfuse.console import Progress
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import sampled_frames
 from uavfuse.data.stream import FrameSource, clean_frames, iter_split_batches, normalise_images
-from uavfuse.detector import detect_frames
+from uavfuse.detector import detect_frames, inference_copy
 from uavfuse.records.schema import ATTRIBUTES
 
 
@@ -55,7 +56,7 @@ def predict_split(
     """Records (schema of :mod:`uavfuse.records.schema`, not yet validated) of every streamed frame
     of ``source`` (module docs); ``label`` names the stream in the console lines (default: ``modality``),
     ``progress`` False prints none."""
-    model = model.to(device, memory_format=torch.channels_last).eval()
+    model = inference_copy(model).to(device, memory_format=torch.channels_last)
     total = sum(int(sampled_frames(seq.num_frames, frame_stride).size) for seq in dataset)
     columns: dict[str, list[np.ndarray]] = {}
     sequences: list[str] = []

@@ -19,6 +19,7 @@ TOLERANCE = 0.005
 TOP = 5
 STREAM_OF = {"visible": "rgb", "infrared": "ir"}
 OTHER = {"visible": "ir", "infrared": "rgb"}
+PAIR_METRICS = ("conflict_p99", "conflict_max")
 
 
 def verdict(mean: float, n: int, agree: int) -> str:
@@ -36,6 +37,7 @@ def _condition(r) -> str:
 
 def _value(tidy: pd.DataFrame, metric: str, method: str, encoding: str = "vacuous", **where) -> pd.DataFrame:
     rows = tidy[(tidy.metric == metric) & (tidy.method == method) & (tidy.encoding == encoding)]
+    rows = rows.dropna(subset=["mean"])
     for key, value in where.items():
         rows = rows[rows[key] == value]
     return rows
@@ -49,11 +51,12 @@ def conflict_section(tidy: pd.DataFrame) -> list[str]:
         worst = c[c.severity > 0].sort_values("mean", ascending=False).head(TOP)
         cmax = _value(tidy, "conflict_max", "abf", encoding)
         p99 = f"C p99 (both detect) = {clean.max():.2e}" if len(clean) else "no frame where both detect"
-        largest = (
-            "; ".join(f"{_condition(r)} {r.mean:.3g} ± {r.std:.2g}" for r in worst.itertuples())
-            if len(worst)
-            else "none (no frame where both streams detect)"
-        )
+        if not len(worst):
+            largest = "none (no frame where both streams detect)"
+        elif worst["mean"].max() == 0:
+            largest = "0 under every corruption"
+        else:
+            largest = "; ".join(f"{_condition(r)} {r.mean:.3g} ± {r.std:.2g}" for r in worst.itertuples())
         lines.append(
             f"- **{encoding} encoding.** Clean test frames: {p99}, max C = "
             f"{cmax[cmax.severity == 0]['mean'].max():.2e}. Largest C p99 under a corruption: {largest}. "
@@ -98,10 +101,10 @@ def comparison_section(paired: pd.DataFrame) -> list[str]:
         lines.append("Conditions with a verdict (largest first):")
         lines.append("")
         lines += [
-            f"- {'DBF' if r.comparison == 'dbf_minus_abf' else 'DBF-doc'} {r.verdict} ABF under "
-            f"{_condition(r)} ({r.encoding}, λ = {r._asdict()['lambda']:g}): {r.mean:+.4f} ± {r.std:.4f}, "
-            f"{int(r.sign_agree)}/{int(r.n)} seeds"
-            for r in decided.itertuples()
+            f"- {'DBF' if r['comparison'] == 'dbf_minus_abf' else 'DBF-doc'} {r['verdict']} ABF under "
+            f"{_condition(pd.Series(r))} ({r['encoding']}, λ = {r['lambda']:g}): {r['mean']:+.4f} ± "
+            f"{r['std']:.4f}, {int(r['sign_agree'])}/{int(r['n'])} seeds"
+            for r in decided.to_dict("records")
         ]
     return [*lines, ""]
 
@@ -118,16 +121,18 @@ def sanity_section(tidy: pd.DataFrame) -> list[str]:
             f"- {modality} {corruption} at severity 4: {DISPLAY[method]} Acc {worst:.3f} against "
             f"{clean:.3f} clean ({'lower' if worst < clean else 'NOT lower'})."
         )
-    single = tidy[tidy.method.isin(OTHER.values()) & tidy.modality.isin(OTHER)]
+    own = tidy[~tidy.metric.isin(PAIR_METRICS)]  # C is the pair's, not a stream's own
+    single = own[own.method.isin(OTHER.values()) & own.modality.isin(OTHER)]
     other = single[single.method == single.modality.map(OTHER)]
     clean = other[other.severity == 0].set_index(["corruption", "modality", "method", "encoding", "metric"])[
         "mean"
     ]
     shifted = other.set_index(["corruption", "modality", "method", "encoding", "metric"])["mean"] - clean
-    lines.append(
-        f"- The other stream's own metrics under a single-modality corruption: largest change "
-        f"{np.nanmax(np.abs(shifted.to_numpy())):.3g} (0 means untouched, as it must be)."
-    )
+    if shifted.notna().any():
+        lines.append(
+            f"- The other stream's own metrics under a single-modality corruption: largest change "
+            f"{np.nanmax(np.abs(shifted.to_numpy())):.3g} (0 means untouched, as it must be)."
+        )
     return [*lines, ""]
 
 

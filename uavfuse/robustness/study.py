@@ -149,7 +149,7 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
 def _uncertainty_samples(keep, tidy: pd.DataFrame):
     """(title, {method: (u, correct)}) under the condition with the largest mean C p99 (vacuous; the
     largest max C where no condition has a frame on which both streams detect)."""
-    vacuous = tidy[(tidy.method == "abf") & (tidy.encoding == "vacuous")]
+    vacuous = tidy[(tidy.method == "abf") & (tidy.encoding == "vacuous")].dropna(subset=["mean"])
     by = "conflict_p99" if (vacuous.metric == "conflict_p99").any() else "conflict_max"
     c = vacuous[vacuous.metric == by]
     c = c[c.severity > 0] if (c.severity > 0).any() else c

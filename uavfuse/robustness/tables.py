@@ -28,8 +28,13 @@ VIEW_LAMBDA = 1.0
 
 
 def robustness_tidy(rows: pd.DataFrame) -> pd.DataFrame:
-    """mean, std, n over seeds of the seed-level ``rows`` (columns CONDITION, SETTING, metric, value)."""
-    agg = aggregate(rows, [*CONDITION, *SETTING, "metric"])
+    """mean, std, n over seeds of the seed-level ``rows`` (columns CONDITION, SETTING, metric, value): one
+    row per cell, n counting the seeds with a finite value (a cell undefined on every seed, e.g. C p99
+    where no stream pair ever detects, has n = 0 and NaN mean and std)."""
+    keys = [*CONDITION, *SETTING, "metric"]
+    cells = rows[keys].drop_duplicates()
+    agg = cells.merge(aggregate(rows, keys), on=keys, how="left")
+    agg["n"] = agg["n"].fillna(0).astype(int)
     return agg[TIDY_COLUMNS].reset_index(drop=True)
 
 

@@ -1,0 +1,20 @@
+"""A random tiny evidential detector made confident by hand: it detects on every frame (shared by the
+inference and robustness tests, which need detections whatever the frames show)."""
+
+import torch
+
+from uavfuse.detector import YOLOv5
+
+ANCHORS = [[[6, 6], [8, 8], [10, 10]], [[12, 12], [16, 16], [20, 20]]]
+
+
+def confident_model() -> YOLOv5:
+    """Random tiny detector whose objectness and uav evidence are pushed up, so every frame detects."""
+    torch.manual_seed(0)
+    model = YOLOv5.variant("tiny", levels=(3, 4), anchors=ANCHORS, gaussian=True, evidential=True)
+    with torch.no_grad():
+        for conv in model.detect.m:
+            conv.bias.view(model.num_anchors, -1)[:, 4] = 4.0
+        for conv in model.detect.evi:
+            conv.bias.view(model.num_anchors, 2)[:, 0] = 8.0
+    return model.eval()
