@@ -183,7 +183,7 @@ class RobustnessConfig:
     run the corrupted streams' inference side by side; the report goes to ``out``."""
 
     split: str = "test"
-    frame_stride: int = 2
+    frame_stride: int = 12
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     encodings: list[str] = field(default_factory=lambda: ["vacuous", "objectness"])
     lambdas: list[float] = field(default_factory=lambda: [0.25, 1.0, 4.0])

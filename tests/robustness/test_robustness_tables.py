@@ -57,8 +57,8 @@ def test_the_tidy_table_has_the_contract_columns_and_seed_statistics():
     assert list(tidy.columns) == TIDY_COLUMNS
     row = tidy[(tidy.method == "abf") & (tidy.severity == 4) & (tidy.metric == "acc")].iloc[0]
     assert row["mean"] == pytest.approx(0.4) and row["std"] == pytest.approx(0.1) and row["n"] == 3
-    view = robustness_table(tidy, "vacuous")
-    assert view.tidy is tidy and [b.title for b in view.blocks] == ["infrared / crossover"]
+    view = robustness_table(tidy)
+    assert view.tidy is tidy and [b.title for b in view.blocks] == ["vacuous: infrared / crossover"]
 
 
 def test_paired_differences_are_per_seed_with_sign_agreement():

@@ -179,15 +179,13 @@ def _write_report(
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     try:
-        tables = [robustness_table(tidy, "vacuous")]
-        if "objectness" in set(tidy.encoding):
-            objectness = robustness_table(tidy, "objectness", key="robustness_objectness")
-            tables.append(objectness)
-        tables += [paired_table(paired), views_table(views)]
+        tables = [
+            robustness_table(tidy, (f"Frames: {about['frames']}.",)),
+            paired_table(paired),
+            views_table(views),
+        ]
         for table in tables:
             write_table(table, tmp / "tables")
-        if len(tables) > 1 and tables[1].key == "robustness_objectness":
-            (tmp / "tables" / "robustness_objectness.csv").unlink()  # the same tidy rows as robustness.csv
         figure_dir = tmp / "figures"
         drawn = [
             figures.acc_figure(tidy, encoding, FIGURE_LAMBDA, figure_dir / f"acc_severity_{encoding}.png")

@@ -3,7 +3,8 @@
 - :func:`robustness_table`: ``robustness.csv``, tidy, one row per (corruption, modality, severity,
   split, method, encoding, lambda, metric) with ``mean, std, n`` over seeds (std ddof=1); ``modality`` is
   the corruption's scope (``visible``, ``infrared``, ``both``); severity 0 rows are the clean numbers.
-  Its Markdown / LaTeX view shows Acc per method (one encoding, DBF methods at one λ) and C's p99.
+  Its Markdown / LaTeX view shows Acc per method (a block per encoding and corruption, DBF methods at
+  one λ) and C's p99.
 - :func:`paired_table`: DBF − ABF and DBF-doc − ABF per condition, encoding and λ: the mean of the
   per-seed differences ± std, ``n`` seeds, and ``sign_agree``, the seeds whose difference has the sign
   of the mean (all n when the mean is 0 and every difference is 0).
@@ -44,46 +45,44 @@ def _condition_blocks(tidy: pd.DataFrame, methods: Sequence[str], encoding: str,
         (r.corruption, r.modality, r.severity, r.method, r.metric): Stat(r.mean, r.std, int(r.n))
         for r in view.itertuples(index=False)
     }
+    missing = Stat(np.nan, np.nan, 0)
     blocks = []
-    for (modality, corruption), _ in view.groupby(["modality", "corruption"], sort=False):
+    for (modality, corruption), rows_of in view.groupby(["modality", "corruption"], sort=False):
         rows = []
-        for severity in sorted(
-            view[(view.modality == modality) & (view.corruption == corruption)].severity.unique()
-        ):
+        for severity in sorted(rows_of.severity.unique()):
             key = (corruption, modality, severity)
-            cells = [stats.get((*key, m, metric), Stat(np.nan, np.nan, 0)) for m in methods]
-            conflict = stats.get((*key, "abf", "conflict_p99"), Stat(np.nan, np.nan, 0))
-            rows.append(
-                (
-                    Text(str(severity)),
-                    *cells,
-                    Stat(conflict.mean, conflict.std, conflict.n, fmt="e", digits=1),
-                )
-            )
-        blocks.append(Block(tuple(rows), title=f"{modality} / {corruption}"))
+            cells = [stats.get((*key, m, metric), missing) for m in methods]
+            c = stats.get((*key, BASELINE, "conflict_p99"), missing)
+            rows.append((Text(str(severity)), *cells, Stat(c.mean, c.std, c.n, digits=1, fmt="e")))
+        blocks.append(Block(tuple(rows), title=f"{encoding}: {modality} / {corruption}"))
     return tuple(blocks)
 
 
-def robustness_table(tidy: pd.DataFrame, encoding: str, key: str = "robustness") -> Table:
-    """``robustness.csv`` (all of ``tidy``) with its view: Acc under ``encoding`` (module docs)."""
+def robustness_table(tidy: pd.DataFrame, notes: tuple[str, ...] = ()) -> Table:
+    """``robustness.csv`` (all of ``tidy``) with its view: Acc per method, a block per encoding and
+    corruption (module docs); ``notes`` go under it (e.g. which frames were scored)."""
     methods = ordered_methods(tidy.method.unique())
     columns = (
         Column("Severity", "Severity", "l"),
         *(Column(DISPLAY[m], DISPLAY[m], group="Acc") for m in methods),
         Column("C p99", r"$C_{p99}$"),
     )
+    blocks = tuple(
+        b for e in dict.fromkeys(tidy.encoding) for b in _condition_blocks(tidy, methods, e, "acc")
+    )
     return Table(
-        key=key,
-        title=f"Robustness: Acc under each corruption ({encoding} encoding)",
+        key="robustness",
+        title="Robustness: Acc under each corruption",
         caption=(
-            f"Acc on the test split under each corruption at severities 0 (clean) to 4, θ_cls calibrated on "
-            f"clean val; {encoding} encoding, DBF and DBF-doc at λ = {VIEW_LAMBDA:g}; C p99: the 99th "
-            "percentile of the inter-stream conflict over frames where both streams detect. The CSV holds "
-            "every method, encoding, λ and metric."
+            "Acc on the test split under each corruption at severities 0 (clean) to 4, θ_cls calibrated on "
+            f"clean val; a block per encoding and corruption, DBF and DBF-doc at λ = {VIEW_LAMBDA:g}; "
+            "C p99: the 99th percentile of the inter-stream conflict over frames where both streams "
+            "detect. The CSV holds every method, encoding, λ and metric."
         ),
         tidy=tidy,
         columns=columns,
-        blocks=_condition_blocks(tidy, methods, encoding, "acc"),
+        blocks=blocks,
+        notes=notes,
     )
 
 
