@@ -270,7 +270,7 @@ def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job
         assert (out / "tables" / f"{name}.md").is_file() and (out / "tables" / f"{name}.tex").is_file()
     assert sorted(p.name for p in (out / "figures").glob("*.png")) == [
         "acc_severity_vacuous.png",
-        "conflict_distribution.png",
+        "conflict_distribution_vacuous.png",
         "u_fused_right_wrong.png",
     ]
     findings = (out / "findings.md").read_text()

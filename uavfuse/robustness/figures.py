@@ -3,10 +3,11 @@
 - :func:`acc_figure`: test Acc against severity per method (mean ± std band over seeds), one panel per
   corruption (one encoding, DBF methods at λ = 1).
 - :func:`conflict_figure`: the distribution of the inter-stream conflict C over both-detect frames,
-  pooled over seeds, one box per severity, one panel per corruption (symlog y: most C are ~0).
+  pooled over seeds, one box per severity, one panel per corruption (symlog y: most C are ~0); one
+  figure per encoding.
 - :func:`uncertainty_figure`: u_fused of right against wrong decisions (see
-  :func:`uavfuse.robustness.evaluate.decision_correct`) under the condition with the strongest conflict,
-  per method, pooled over seeds.
+  :func:`uavfuse.robustness.evaluate.decision_correct`) under the condition and encoding with the
+  strongest conflict, per method, pooled over seeds.
 """
 
 from __future__ import annotations

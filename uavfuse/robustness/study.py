@@ -60,7 +60,7 @@ from uavfuse.study.inference import records_stride
 from uavfuse.study.mlflow_runs import end_run, git_sha, log_params, start_run
 from uavfuse.study.training import load_gate, parse_settings
 
-FIGURE_LAMBDA = 1.0
+FIGURE_LAMBDA = 1.0  # DBF methods' λ in the figures and the N-view section: the λ the others run at
 UNCERTAINTY_METHODS = ("abf", "dbf", "dbf_doc")
 
 
@@ -131,8 +131,9 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
             "split": rb.split,
         }
         rows += _tag(condition_rows(paired, thetas, gates, variant), **head)
-        c, both = stream_conflict(paired, "vacuous")
-        conflicts[(condition.scope, condition.name, condition.severity)] = c[both]
+        for encoding in rb.encodings:
+            c, both = stream_conflict(paired, encoding)
+            conflicts[(encoding, condition.scope, condition.name, condition.severity)] = c[both]
         keep[(inputs.seed, condition)] = (paired, thetas)
     extra = {s.split: s for s in _extra_streams(cfg, inputs.seed)}
     chosen_views = [Setting(m, e, FIGURE_LAMBDA) for m in rb.view_methods for e in rb.encodings]
@@ -147,11 +148,11 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
 
 
 def _uncertainty_samples(keep, tidy: pd.DataFrame):
-    """(title, {method: (u, correct)}) under the condition with the largest mean C p99 (vacuous; the
-    largest max C where no condition has a frame on which both streams detect)."""
-    vacuous = tidy[(tidy.method == "abf") & (tidy.encoding == "vacuous")].dropna(subset=["mean"])
-    by = "conflict_p99" if (vacuous.metric == "conflict_p99").any() else "conflict_max"
-    c = vacuous[vacuous.metric == by]
+    """(title, {method: (u, correct)}) under the strongest conflict: the (condition, encoding) with the
+    largest mean C p99 (the largest max C where no stream pair ever detects together)."""
+    abf = tidy[tidy.method == "abf"].dropna(subset=["mean"])
+    by = "conflict_p99" if (abf.metric == "conflict_p99").any() else "conflict_max"
+    c = abf[abf.metric == by]
     c = c[c.severity > 0] if (c.severity > 0).any() else c
     top = c.loc[c["mean"].idxmax()]
     condition = Condition(top.modality, top.corruption, int(top.severity))
@@ -161,14 +162,15 @@ def _uncertainty_samples(keep, tidy: pd.DataFrame):
         for (_, cond), (paired, thetas) in keep.items():
             if cond != condition:
                 continue
-            setting = Setting(method, "vacuous", 1.0 if method == "abf" else FIGURE_LAMBDA)
+            setting = Setting(method, top.encoding, FIGURE_LAMBDA)
             out = method_output(paired, setting, {})
             u.append(out.uncertainty)
             correct.append(decision_correct(out, paired, thetas[setting]))
         samples[method] = (np.concatenate(u), np.concatenate(correct))
     title = (
         f"u_fused of right and wrong decisions under {top.modality}/{top.corruption} s{int(top.severity)} "
-        f"(largest {by.replace('conflict_', 'C ')} = {top['mean']:.3g}; vacuous, λ = {FIGURE_LAMBDA:g})"
+        f"(largest {by.replace('conflict_', 'C ')} = {top['mean']:.3g}; {top.encoding}, "
+        f"λ = {FIGURE_LAMBDA:g})"
     )
     return title, samples
 
@@ -191,9 +193,12 @@ def _write_report(
             figures.acc_figure(tidy, encoding, FIGURE_LAMBDA, figure_dir / f"acc_severity_{encoding}.png")
             for encoding in dict.fromkeys(tidy.encoding)
         ]
-        drawn.append(figures.conflict_figure(conflicts, "vacuous", figure_dir / "conflict_distribution.png"))
-        title, samples = _uncertainty_samples(keep, tidy)
-        drawn.append(figures.uncertainty_figure(samples, title, figure_dir / "u_fused_right_wrong.png"))
+        for encoding in dict.fromkeys(key[0] for key in conflicts):
+            of_encoding = {key[1:]: c for key, c in conflicts.items() if key[0] == encoding}
+            path = figure_dir / f"conflict_distribution_{encoding}.png"
+            drawn.append(figures.conflict_figure(of_encoding, encoding, path))
+        title, u_samples = _uncertainty_samples(keep, tidy)
+        drawn.append(figures.uncertainty_figure(u_samples, title, figure_dir / "u_fused_right_wrong.png"))
         (tmp / "findings.md").write_text(
             findings(tidy, paired, views_table(views).tidy, about), encoding="utf-8"
         )
