@@ -11,7 +11,7 @@ import pytest
 
 from uavfuse.errors import ConfigError
 from uavfuse.robustness.conditions import Condition, conditions
-from uavfuse.robustness.findings import TOLERANCE, comparison_section, findings, verdict
+from uavfuse.robustness.findings import TOLERANCE, comparison_section, findings, fusion_section, verdict
 from uavfuse.robustness.tables import (
     TIDY_COLUMNS,
     paired_table,
@@ -122,3 +122,28 @@ def test_conditions_list_clean_first_and_name_bad_keys():
     with pytest.raises(ConfigError, match="degrade.severities: 5"):
         conditions({"visible": ["haze"]}, [5])
     assert len(list(itertools.chain(conds))) == 6
+
+
+def test_findings_name_where_fusion_falls_below_the_better_single_stream():
+    rows = []
+    acc = {0: {"ir": 0.8, "rgb": 0.7, "abf": 0.82}, 2: {"ir": 0.8, "rgb": 0.3, "abf": 0.5}}
+    for severity, methods in acc.items():
+        for method, value in methods.items():
+            rows.append(
+                dict(
+                    corruption="occlusion",
+                    modality="visible",
+                    severity=severity,
+                    split="test",
+                    method=method,
+                    encoding="vacuous",
+                    metric="acc",
+                    mean=value,
+                    std=0.0,
+                    n=3,
+                    **{"lambda": 1.0},
+                )
+            )
+    text = "\n".join(fusion_section(pd.DataFrame(rows)))
+    assert "in 1 of 2 conditions; it falls below it in 1:" in text
+    assert "- visible/occlusion s2: -0.300 (ABF 0.500 against IR 0.800)" in text

@@ -11,11 +11,12 @@ from uavfuse.config import EvalConfig
 from uavfuse.errors import ConfigError
 from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.evaluations import eval_jobs
-from uavfuse.study.streams import _die_with_parent, build_streams
+from uavfuse.study.streams import build_streams
+from uavfuse.study.workers import die_with_parent
 
 
 def _orphan(parent: int) -> None:
-    _die_with_parent(parent)
+    die_with_parent(parent)
     time.sleep(30)
     os._exit(0)
 

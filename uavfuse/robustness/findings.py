@@ -109,6 +109,34 @@ def comparison_section(paired: pd.DataFrame) -> list[str]:
     return [*lines, ""]
 
 
+def fusion_section(tidy: pd.DataFrame, encoding: str = "vacuous") -> list[str]:
+    """Where fusion (ABF, whose box is DMS's) falls below the better single stream, on mean Acc."""
+    acc = tidy[(tidy.metric == "acc") & (tidy.encoding == encoding) & (tidy["lambda"] == 1.0)]
+    table = acc.pivot_table(index=["modality", "corruption", "severity"], columns="method", values="mean")
+    if not {"abf", "ir", "rgb"} <= set(table.columns):
+        return []
+    gap = (table["abf"] - table[["ir", "rgb"]].max(axis=1)).dropna()
+    clean = gap.index.get_level_values("severity") == 0
+    gap = pd.concat([gap[clean].head(1), gap[~clean]])  # the clean frames counted once
+    below = gap[gap < -TOLERANCE].sort_values()
+    lines = [
+        "## Fusion against the better single stream (test Acc)",
+        "",
+        f"ABF ({encoding} encoding) is at least as good as the better of IR and RGB (within {TOLERANCE}) "
+        f"in {int((gap >= -TOLERANCE).sum())} of {len(gap)} conditions; it falls below it in {len(below)}"
+        + (":" if len(below) else "."),
+        "",
+    ]
+    for key, value in below.head(2 * TOP).items():
+        row = table.loc[key]
+        better = "IR" if row["ir"] >= row["rgb"] else "RGB"
+        lines.append(
+            f"- {key[0]}/{key[1]} s{int(key[2])}: {value:+.3f} (ABF {row['abf']:.3f} against {better} "
+            f"{max(row['ir'], row['rgb']):.3f})"
+        )
+    return [*lines, ""]
+
+
 def sanity_section(tidy: pd.DataFrame) -> list[str]:
     lines = ["## Sanity checks", ""]
     for modality, corruption in (("infrared", "crossover"), ("visible", "low_light")):
@@ -152,7 +180,8 @@ def findings(
     """The text of ``findings.md``; ``about`` lists the run's facts (data, seeds, frames, θ rule)."""
     head = ["# Robustness findings", "", "Generated from the numbers of this run; do not edit by hand.", ""]
     head += [f"- **{k}:** {v}" for k, v in about.items()]
-    parts = [*head, "", *conflict_section(tidy), *comparison_section(paired), *sanity_section(tidy)]
+    parts = [*head, "", *conflict_section(tidy), *comparison_section(paired), *fusion_section(tidy)]
+    parts += sanity_section(tidy)
     if views is not None and not views.empty:
         parts += views_section(views, about.get("extra view", "an extra view"))
     return "\n".join(parts)

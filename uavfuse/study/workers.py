@@ -22,12 +22,9 @@ def core_share(workers: int) -> int:
     return max(1, len(os.sched_getaffinity(0)) // max(workers, 1))
 
 
-def _start_worker(parent: int, threads: int) -> None:
-    """Pool initializer: a daemon thread ends this worker once ``parent`` is no longer its parent; data
-    workers fork as in a plain run (not spawn); Lightning's banners off; ``threads`` torch threads."""
-    import torch
-
-    from uavfuse.stages.common import quiet_lightning
+def die_with_parent(parent: int) -> None:
+    """Start a daemon thread that ends this process (exit status 1) once ``parent`` is no longer its
+    parent: the study process died, even by SIGKILL."""
 
     def watch() -> None:
         while os.getppid() == parent:
@@ -35,6 +32,16 @@ def _start_worker(parent: int, threads: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _start_worker(parent: int, threads: int) -> None:
+    """Pool initializer: :func:`die_with_parent`; data workers fork as in a plain run (not spawn);
+    Lightning's banners off; ``threads`` torch threads."""
+    import torch
+
+    from uavfuse.stages.common import quiet_lightning
+
+    die_with_parent(parent)
     multiprocessing.set_start_method(None, force=True)
     quiet_lightning()
     torch.set_num_threads(threads)
