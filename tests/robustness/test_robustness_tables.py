@@ -11,7 +11,14 @@ import pytest
 
 from uavfuse.errors import ConfigError
 from uavfuse.robustness.conditions import Condition, conditions
-from uavfuse.robustness.findings import TOLERANCE, comparison_section, findings, fusion_section, verdict
+from uavfuse.robustness.findings import (
+    TOLERANCE,
+    comparison_section,
+    findings,
+    fusion_section,
+    signal_section,
+    verdict,
+)
 from uavfuse.robustness.tables import (
     TIDY_COLUMNS,
     paired_table,
@@ -147,3 +154,26 @@ def test_findings_name_where_fusion_falls_below_the_better_single_stream():
     text = "\n".join(fusion_section(pd.DataFrame(rows)))
     assert "in 1 of 2 conditions; it falls below it in 1:" in text
     assert "- visible/occlusion s2: -0.300 (ABF 0.500 against IR 0.800)" in text
+
+
+def test_findings_compare_u_as_a_failure_signal():
+    rows = []
+    for severity, diff in ((0, 0.0), (4, 0.12)):
+        rows.append(
+            dict(
+                corruption="noise",
+                modality="visible",
+                severity=severity,
+                split="test",
+                comparison="dbf_minus_abf",
+                encoding="objectness",
+                metric="auroc_fail_u",
+                mean=diff,
+                std=0.01,
+                n=3,
+                sign_agree=3,
+                **{"lambda": 1.0},
+            )
+        )
+    text = "\n".join(signal_section(pd.DataFrame(rows)))
+    assert "- DBF−ABF, objectness: mean +0.0600; largest: visible/noise s4 +0.120 (3/3 seeds)" in text

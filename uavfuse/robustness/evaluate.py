@@ -4,7 +4,9 @@ A *setting* is one (method, encoding, λ) of :func:`uavfuse.study.evaluations.ex
 DBF and DBF-doc only). Its θ_cls is calibrated once per seed on the clean val split (the main job's
 rule, :func:`uavfuse.evaluation.scoring.calibrate_theta`) and applied unchanged under every corruption.
 Per condition and setting (:func:`condition_rows`) the metrics are those of the evaluation
-(:func:`uavfuse.evaluation.scoring.split_metrics`: ``acc``, ``ap50``, ``miou``, ``ece``, …) plus
+(:func:`uavfuse.evaluation.scoring.split_metrics`: ``acc``, ``ap50``, ``miou``, ``ece``, and u as a
+failure signal: ``auroc_cls``, the AUROC of u for a wrong presence decision, ``auroc_fail_u`` for a
+reported box with IoU < 0.5) plus
 
 - ``conflict_p99``: the 99th percentile of the inter-stream conflict C between the visible and the
   infrared opinion under the setting's encoding, over the frames where both streams detect (NaN when
@@ -26,7 +28,17 @@ from uavfuse.fusion.methods import GateFn, MethodOutput, apply_method, stream_op
 from uavfuse.records.paired import PairedFrames
 from uavfuse.study.evaluations import expand_jobs
 
-METRICS = ("acc", "ap50", "miou", "ece", "conflict_p99", "conflict_max", "u_fused_median")
+METRICS = (
+    "acc",
+    "ap50",
+    "miou",
+    "ece",
+    "auroc_cls",
+    "auroc_fail_u",
+    "conflict_p99",
+    "conflict_max",
+    "u_fused_median",
+)
 CONFLICT_STREAMS = ("visible", "infrared")
 
 

@@ -109,6 +109,31 @@ def comparison_section(paired: pd.DataFrame) -> list[str]:
     return [*lines, ""]
 
 
+def signal_section(paired: pd.DataFrame, lam: float = 1.0) -> list[str]:
+    """Whether DBF's and DBF-doc's u flags failures better than ABF's: the paired differences in
+    ``auroc_fail_u`` at ``lam``, where they are largest."""
+    auroc = paired[(paired.metric == "auroc_fail_u") & (paired["lambda"] == lam)].dropna(subset=["mean"])
+    if auroc.empty:
+        return []
+    lines = [
+        f"## u as a failure signal (AUROC of u for a reported box with IoU < 0.5, λ = {lam:g})",
+        "",
+        "Mean over conditions of the paired difference against ABF, and the conditions where it is largest:",
+        "",
+    ]
+    for (comparison, encoding), group in auroc.groupby(["comparison", "encoding"], sort=False):
+        name = "DBF−ABF" if comparison == "dbf_minus_abf" else "DBF-doc−ABF"
+        if (group["mean"] == 0).all():
+            lines.append(f"- {name}, {encoding}: 0 in every condition (the same u ranking as ABF).")
+            continue
+        top = group.sort_values("mean", ascending=False).head(3)
+        where = "; ".join(
+            f"{_condition(r)} {r.mean:+.3f} ({int(r.sign_agree)}/{int(r.n)} seeds)" for r in top.itertuples()
+        )
+        lines.append(f"- {name}, {encoding}: mean {group['mean'].mean():+.4f}; largest: {where}.")
+    return [*lines, ""]
+
+
 def fusion_section(tidy: pd.DataFrame, encoding: str = "vacuous") -> list[str]:
     """Where fusion (ABF, whose box is DMS's) falls below the better single stream, on mean Acc."""
     acc = tidy[(tidy.metric == "acc") & (tidy.encoding == encoding) & (tidy["lambda"] == 1.0)]
@@ -180,7 +205,8 @@ def findings(
     """The text of ``findings.md``; ``about`` lists the run's facts (data, seeds, frames, θ rule)."""
     head = ["# Robustness findings", "", "Generated from the numbers of this run; do not edit by hand.", ""]
     head += [f"- **{k}:** {v}" for k, v in about.items()]
-    parts = [*head, "", *conflict_section(tidy), *comparison_section(paired), *fusion_section(tidy)]
+    parts = [*head, "", *conflict_section(tidy), *comparison_section(paired), *signal_section(paired)]
+    parts += fusion_section(tidy)
     parts += sanity_section(tidy)
     if views is not None and not views.empty:
         parts += views_section(views, about.get("extra view", "an extra view"))
