@@ -1,9 +1,12 @@
 """A random tiny evidential detector made confident by hand: it detects on every frame (shared by the
-inference and robustness tests, which need detections whatever the frames show)."""
+inference and robustness tests, which need detections whatever the frames show), and a model stored as
+a stage's weights artifact."""
 
 import torch
 
 from uavfuse.detector import YOLOv5
+from uavfuse.study.artifacts import Artifact, ArtifactStore
+from uavfuse.study.training import WEIGHTS_FILE
 
 ANCHORS = [[[6, 6], [8, 8], [10, 10]], [[12, 12], [16, 16], [20, 20]]]
 
@@ -18,3 +21,13 @@ def confident_model() -> YOLOv5:
         for conv in model.detect.evi:
             conv.bias.view(model.num_anchors, 2)[:, 0] = 8.0
     return model.eval()
+
+
+def stored_weights(store: ArtifactStore, stage: str, model: YOLOv5, tag: str) -> Artifact:
+    """``model`` stored as a ``stage`` weights artifact in ``store`` (state dict and config, as a stage)."""
+
+    def build(workdir):
+        torch.save(model.state_dict(), workdir / WEIGHTS_FILE)
+        return {"model": model.config}
+
+    return store.get_or_build(stage, {"test": tag}, build)[0]

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from detector_factory import confident_model
+from detector_factory import confident_model, stored_weights
 from split_factory import write_tiny_split
 
 from uavfuse.data import AntiUAVDataset
@@ -21,7 +21,7 @@ from uavfuse.robustness.evaluate import stream_conflict
 from uavfuse.robustness.records import paired_views
 from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.inference import infer_stream, records_config
-from uavfuse.study.training import WEIGHTS_FILE, parse_settings
+from uavfuse.study.training import parse_settings
 
 IMG = (64, 64)
 
@@ -32,12 +32,7 @@ def setup(tmp_path_factory):
     root = write_tiny_split(tmp / "data")
     store = ArtifactStore(tmp / "artifacts")
     model = confident_model()
-
-    def build(workdir):
-        torch.save(model.state_dict(), workdir / WEIGHTS_FILE)
-        return {"model": model.config}
-
-    weights, _ = store.get_or_build("evidential", {"test": "confident"}, build)
+    weights = stored_weights(store, "evidential", model, "confident")
     cfg = {
         "data": {"root": str(root), "img_size": list(IMG), "num_workers": 0, "cache_dir": None},
         "model": {"conf_thres": 0.25},
@@ -129,7 +124,7 @@ def test_lost_frames_are_no_detection_records_with_zero_conflict(setup):
     clean = {"visible": records(setup, "visible")[0], "infrared": records(setup, "infrared")[0]}
     corrupted = {"infrared": records(setup, "infrared", degradation=degradation)[0]}
     paired = paired_views(clean, corrupted, 1)
-    c, _ = stream_conflict(paired, "vacuous")
+    c = stream_conflict(paired, "vacuous")
     assert (c[lost] == 0).all() and (c[~lost] > 0).any()
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from detector_factory import ANCHORS, confident_model
+from detector_factory import ANCHORS, confident_model, stored_weights
 from split_factory import SIZES, write_tiny_split
 
 from uavfuse.data import AntiUAVDataset
@@ -19,7 +19,6 @@ from uavfuse.records.schema import read_records
 from uavfuse.study import inference as infer
 from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.inference import infer_stream
-from uavfuse.study.training import WEIGHTS_FILE
 
 
 @pytest.fixture(scope="module")
@@ -28,14 +27,8 @@ def setup(tmp_path_factory):
     root = write_tiny_split(tmp / "data")
     store = ArtifactStore(tmp / "artifacts")
     model = confident_model()
-
-    def build(workdir, stage_model=model):
-        torch.save(stage_model.state_dict(), workdir / WEIGHTS_FILE)
-        return {"model": stage_model.config}
-
-    weights, _ = store.get_or_build("evidential", {"test": "confident"}, build)
-    baseline = YOLOv5.variant("tiny", levels=(3, 4), anchors=ANCHORS)
-    plain, _ = store.get_or_build("baseline", {"test": "plain"}, lambda w: build(w, baseline))
+    weights = stored_weights(store, "evidential", model, "confident")
+    plain = stored_weights(store, "baseline", YOLOv5.variant("tiny", levels=(3, 4), anchors=ANCHORS), "plain")
     cfg = {
         "data": {"root": str(root), "img_size": [64, 64], "num_workers": 0, "cache_dir": None},
         "model": {"conf_thres": 0.25},

@@ -5,11 +5,12 @@
 :mod:`uavfuse.degrade.apply` streams one modality's frames under either kind (:func:`degrade_frames`).
 """
 
-from uavfuse.degrade.apply import Degradation, degrade_frames
+from uavfuse.degrade.apply import KNOWN, Degradation, degrade_frames, known_names
 from uavfuse.degrade.corruptions import CORRUPTIONS, SEVERITIES, Corruption, corrupt
 from uavfuse.degrade.temporal import LOST, TEMPORAL, frame_maps
 
 __all__ = [
+    "KNOWN",
     "LOST",
     "CORRUPTIONS",
     "Degradation",
@@ -19,4 +20,5 @@ __all__ = [
     "corrupt",
     "degrade_frames",
     "frame_maps",
+    "known_names",
 ]

@@ -33,11 +33,21 @@ from uavfuse.errors import ConfigError
 __all__ = ["Degradation", "degrade_frames"]
 
 
+KNOWN = frozenset({*CORRUPTIONS, *TEMPORAL})
+"""Every (scope, name): the per-frame corruptions and the temporal ones."""
+
+
+def known_names(scope: str | None = None) -> list[str]:
+    """``scope/name`` of every known corruption (or the names of one scope's), sorted, for error messages."""
+    if scope is None:
+        return sorted(f"{s}/{n}" for s, n in KNOWN)
+    return sorted(n for s, n in KNOWN if s == scope)
+
+
 def check_corruption(corruption: tuple[str, str], severity: int) -> None:
     """ConfigError unless ``corruption`` = (scope, name) is known and ``severity`` is one of 0–4."""
-    if corruption not in CORRUPTIONS and corruption not in TEMPORAL:
-        known = sorted(f"{s}/{n}" for s, n in [*CORRUPTIONS, *TEMPORAL])
-        raise ConfigError(f"unknown corruption {corruption[0]}/{corruption[1]}; known: {known}")
+    if corruption not in KNOWN:
+        raise ConfigError(f"unknown corruption {corruption[0]}/{corruption[1]}; known: {known_names()}")
     if isinstance(severity, bool) or severity not in SEVERITIES:
         raise ConfigError(f"corruption severity must be one of {SEVERITIES}, got {severity!r}")
 
@@ -61,11 +71,9 @@ def degrade_frames(
         if corruption[0] != modality or severity == 0:
             yield from frames
             return
-        for t, frame in enumerate(frames):
-            box = None if np.isnan(boxes[t]).any() else boxes[t]
-            yield corrupt(
-                frame, modality, corruption[1], severity, seed=seed, sequence=sequence, frame=t, box=box
-            )
+        yield from _corrupt_each(
+            frames, itertools.count(), boxes, modality, corruption[1], severity, seed, sequence
+        )
         return
     maps = frame_maps(len(boxes), *corruption, severity, seed=seed, sequence=sequence)
     if modality not in maps or severity == 0:
@@ -81,6 +89,13 @@ def degrade_frames(
         yield None if src == LOST else kept[src]
         for done in [k for k in kept if last_use[k] <= t]:
             del kept[done]
+
+
+def _corrupt_each(frames, indices, boxes, modality, name, severity, seed, sequence):
+    """:func:`corrupt` of each frame at its paired index (``indices``, in step with ``frames``)."""
+    for t, frame in zip(indices, frames, strict=False):
+        box = None if np.isnan(boxes[t]).any() else boxes[t]
+        yield corrupt(frame, modality, name, severity, seed=seed, sequence=sequence, frame=t, box=box)
 
 
 @dataclass(frozen=True)
@@ -116,9 +131,6 @@ class Degradation:
         """What a records artifact made under this degradation depends on (with the clean key)."""
         return {"scope": self.scope, "name": self.name, "severity": self.severity, "seed": self.seed}
 
-    def _at(self, sequence: str, frame: int) -> dict[str, Any]:
-        return {"seed": self.seed, "sequence": sequence, "frame": frame}
-
     def frames(self, seq: Any, modality: str, frame_stride: int) -> Iterator[np.ndarray | None]:
         """The frames ``0, k, 2k, … < seq.num_frames`` (k = ``frame_stride``) of ``modality`` of ``seq`` (a
         :class:`uavfuse.data.dataset.Sequence`) as shown under this degradation (None: lost)."""
@@ -128,10 +140,17 @@ class Degradation:
             return
         boxes = seq.track(modality).boxes[:n]
         if self.per_frame:  # only the sampled frames are decoded; frame t's randomness is its own
-            wanted = range(0, n, frame_stride)
-            for t, frame in zip(wanted, seq.frames(modality, 0, n, frame_stride), strict=False):
-                box = None if np.isnan(boxes[t]).any() else boxes[t]
-                yield corrupt(frame, modality, self.name, self.severity, **self._at(seq.name, t), box=box)
+            sampled = seq.frames(modality, 0, n, frame_stride)
+            yield from _corrupt_each(
+                sampled,
+                range(0, n, frame_stride),
+                boxes,
+                modality,
+                self.name,
+                self.severity,
+                self.seed,
+                seq.name,
+            )
             return
         shown = degrade_frames(
             seq.frames(modality, 0, n),

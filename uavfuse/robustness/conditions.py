@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from uavfuse.degrade import CORRUPTIONS, SEVERITIES, TEMPORAL, Degradation
+from uavfuse.degrade import KNOWN, SEVERITIES, Degradation, known_names
 from uavfuse.errors import ConfigError
 
 SCOPES = ("visible", "infrared", "both")
@@ -50,9 +50,10 @@ def conditions(corruptions: Mapping[str, Sequence[str]], severities: Sequence[in
         if scope not in SCOPES:
             raise ConfigError(f"degrade.corruptions.{scope}: unknown scope; expected one of {SCOPES}")
         for name in names:
-            if (scope, name) not in CORRUPTIONS and (scope, name) not in TEMPORAL:
-                known = sorted(n for s, n in [*CORRUPTIONS, *TEMPORAL] if s == scope)
-                raise ConfigError(f"degrade.corruptions.{scope}: unknown corruption {name!r}; known: {known}")
+            if (scope, name) not in KNOWN:
+                raise ConfigError(
+                    f"degrade.corruptions.{scope}: unknown corruption {name!r}; known: {known_names(scope)}"
+                )
             out += [Condition(scope, name, s) for s in (0, *sorted(set(severities)))]
     if not out:
         raise ConfigError("degrade.corruptions is empty: select corruptions, e.g. degrade=all")
@@ -62,7 +63,6 @@ def conditions(corruptions: Mapping[str, Sequence[str]], severities: Sequence[in
 def parse_corruption(text: str, key: str) -> tuple[str, str]:
     """``"scope/name"`` → (scope, name); ConfigError naming ``key`` otherwise."""
     scope, _, name = str(text).partition("/")
-    if (scope, name) not in CORRUPTIONS and (scope, name) not in TEMPORAL:
-        known = sorted(f"{s}/{n}" for s, n in [*CORRUPTIONS, *TEMPORAL])
-        raise ConfigError(f"{key}: unknown corruption {text!r}; expected scope/name, one of {known}")
+    if (scope, name) not in KNOWN:
+        raise ConfigError(f"{key}: unknown corruption {text!r}; expected scope/name, one of {known_names()}")
     return scope, name

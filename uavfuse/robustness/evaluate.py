@@ -73,13 +73,15 @@ def calibrated_thetas(
     return out
 
 
-def stream_conflict(paired: PairedFrames, encoding: str) -> tuple[np.ndarray, np.ndarray]:
-    """C per frame between the visible and infrared opinions under ``encoding`` (float64 [N]) and the
-    mask of frames where both detect (bool [N])."""
+def stream_conflict(paired: PairedFrames, encoding: str) -> np.ndarray:
+    """C per frame between the visible and infrared opinions under ``encoding`` (float64 [N])."""
     opinions = stream_opinions(paired, encoding)
-    c = conflict(*(opinions[m] for m in CONFLICT_STREAMS)).numpy()
-    both = np.logical_and(*(paired.stream(m).detected for m in CONFLICT_STREAMS))
-    return c, both
+    return conflict(*(opinions[m] for m in CONFLICT_STREAMS)).numpy()
+
+
+def both_detect(paired: PairedFrames) -> np.ndarray:
+    """bool [N]: the frames where the visible and the infrared stream both detect."""
+    return np.logical_and(*(paired.stream(m).detected for m in CONFLICT_STREAMS))
 
 
 def decision_correct(out: MethodOutput, paired: PairedFrames, theta: float) -> np.ndarray:
@@ -95,20 +97,23 @@ def condition_rows(
     thetas: Mapping[Setting, float],
     gates: Mapping[str, GateFn],
     acc_variant: str,
+    conflicts: Mapping[str, np.ndarray],
 ) -> list[dict[str, object]]:
-    """One row per (setting, metric of :data:`METRICS`): ``method, encoding, lambda, metric, value``."""
-    conflicts = {}
-    for encoding in {s.encoding for s in thetas}:
-        c, both = stream_conflict(paired, encoding)
-        conflicts[encoding] = {
+    """One row per (setting, metric of :data:`METRICS`): ``method, encoding, lambda, metric, value``;
+    ``conflicts[encoding]`` is :func:`stream_conflict` of ``paired`` under each setting's encoding."""
+    both = both_detect(paired)
+    pair_metrics = {
+        encoding: {
             "conflict_p99": float(np.percentile(c[both], 99)) if both.any() else float("nan"),
             "conflict_max": float(c.max()),
         }
+        for encoding, c in conflicts.items()
+    }
     rows = []
     for setting, theta in thetas.items():
         out = method_output(paired, setting, gates)
         metrics = split_metrics(out, score_candidates(out, paired), paired, theta, acc_variant)
-        metrics.update(conflicts[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
+        metrics.update(pair_metrics[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
         head = {"method": setting.method, "encoding": setting.encoding, "lambda": setting.lam}
         rows += [{**head, "metric": name, "value": float(metrics[name])} for name in METRICS]
     return rows

@@ -31,6 +31,7 @@ from uavfuse.robustness import figures
 from uavfuse.robustness.conditions import Condition, conditions, parse_corruption
 from uavfuse.robustness.evaluate import (
     Setting,
+    both_detect,
     calibrated_thetas,
     condition_rows,
     decision_correct,
@@ -130,10 +131,11 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
             "severity": condition.severity,
             "split": rb.split,
         }
-        rows += _tag(condition_rows(paired, thetas, gates, variant), **head)
-        for encoding in rb.encodings:
-            c, both = stream_conflict(paired, encoding)
-            conflicts[(encoding, condition.scope, condition.name, condition.severity)] = c[both]
+        c = {encoding: stream_conflict(paired, encoding) for encoding in rb.encodings}
+        rows += _tag(condition_rows(paired, thetas, gates, variant, c), **head)
+        both = both_detect(paired)
+        for encoding, values in c.items():
+            conflicts[(encoding, condition.scope, condition.name, condition.severity)] = values[both]
         keep[(inputs.seed, condition)] = (paired, thetas)
     extra = {s.split: s for s in _extra_streams(cfg, inputs.seed)}
     chosen_views = [Setting(m, e, FIGURE_LAMBDA) for m in rb.view_methods for e in rb.encodings]
@@ -143,7 +145,8 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
         val = paired_views(inputs.clean["val"], by_split.get("val", {}), stride)
         test = paired_views(clean, by_split.get(rb.split, {}), stride)
         view_thetas = calibrated_thetas(val, chosen_views, gates, variant)
-        view_rows += _tag(condition_rows(test, view_thetas, gates, variant), seed=inputs.seed, views=label)
+        c = {encoding: stream_conflict(test, encoding) for encoding in rb.encodings}
+        view_rows += _tag(condition_rows(test, view_thetas, gates, variant, c), seed=inputs.seed, views=label)
     return rows, conflicts, view_rows
 
 
