@@ -77,12 +77,12 @@ def predict_split(
             meta = batch["meta"]
             images = normalise_images(batch["images"].to(device))
             frames, box = detect_frames(model, images, meta, conf_thres)
+            det = frames.detected.cpu().numpy()
             f64 = {
                 name: getattr(frames, name).double().cpu().numpy()
                 for name in frames._fields
                 if name != "detected"
             }
-            det = frames.detected.cpu().numpy()
             sequences.extend(meta["sequence"])
             add("frame", meta["frame"])
             add("gt_exist", meta["gt_exist"])
