@@ -59,6 +59,14 @@ COMMANDS: tuple[Command, ...] = (
         "train (or reuse) both streams' stages and the gate",
     ),
     Command(("infer",), "config", "infer", "per-frame records of both streams on every split"),
+    Command(
+        ("detect",),
+        "detect",
+        "detect",
+        "run a trained study on an RGB + thermal video pair (visible=<mp4> infrared=<mp4> | sequence=<dir>)"
+        " → annotated.mp4, frames.jsonl, summary.json",
+        WRITES_NOTHING,
+    ),
     Command(("report",), "config", "report", "rebuild reports/<study>/ from the MLflow runs"),
     Command(
         ("plan",),
@@ -158,6 +166,19 @@ def infer(cfg: DictConfig) -> None:
         for split, streams in artifacts.records.items():
             for modality, artifact in streams.items():
                 print(f"seed {seed} {split:5s} {modality:9s} {artifact.path / 'records.parquet'}")
+
+
+def detect(cfg: DictConfig) -> None:
+    """``uavfuse detect``: stream a video pair (or a sequence folder) through a trained study."""
+    from uavfuse.streaming.study import detect as run_detect
+
+    summary = run_detect(cfg)
+    fps = summary["fps"]
+    line = f"detect: {summary['frames']} frames, {summary['emitted_frames']} reported"
+    line += f", {fps['end_to_end']:.1f} frames/s end to end ({fps['model']:.1f} in the networks)"
+    if summary["acc"] is not None:
+        line += f"; Acc {summary['acc']:.3f}"
+    print(f"{line}\n  outputs in {Path(cfg.out).expanduser()}")
 
 
 def report(cfg: DictConfig) -> None:

@@ -246,9 +246,49 @@ class StudyConfig:
     paths: PathsConfig = field(default_factory=PathsConfig)
 
 
+@dataclass
+class DetectWeights:
+    """Weight files (a detector state_dict, e.g. an evidential stage's ``weights.pt``) per modality that
+    replace the study's trained detectors; the architecture is still the study's."""
+
+    visible: str | None = None
+    infrared: str | None = None
+
+
+@dataclass
+class DetectConfig:
+    """``uavfuse detect`` (``conf/detect.yaml``, registered as ``detect_schema``): run a trained study on
+    an RGB + thermal video pair. ``visible`` / ``infrared``: the videos (either may be left out: one
+    stream), or ``sequence``: an Anti-UAV sequence folder (labels there give Acc). ``study``: the study of
+    ``experiments/<study>.yaml`` (its detectors for ``seed``, its input sizes and threshold), composed
+    with ``study_overrides`` (e.g. ``[paths.root=/scratch]``); ``weights``: files instead of the study's
+    detectors. ``method``: null = ``dbf`` with two streams, the stream's own (``ir`` / ``rgb``) with one;
+    ``theta_cls``: ``auto`` (the θ the study's evaluation calibrated for this method, read from MLflow)
+    or a number. ``video``: write ``annotated.mp4``; ``batch_size``: paired frames per forward pass;
+    ``device``: null = the study's ``trainer.accelerator``."""
+
+    visible: str | None = None
+    infrared: str | None = None
+    sequence: str | None = None
+    study: str = "default"
+    seed: int = 0
+    study_overrides: list[str] = field(default_factory=list)
+    weights: DetectWeights = field(default_factory=DetectWeights)
+    method: str | None = None
+    lam: float = 1.0
+    encoding: str = "vacuous"
+    theta_cls: Any = "auto"
+    out: str = "outputs/detect"
+    video: bool = True
+    batch_size: int = 1
+    device: str | None = None
+
+
 def register_configs() -> None:
-    """Register :class:`StudyConfig` as ``study_schema`` and the synthetic generator's schemas."""
+    """Register :class:`StudyConfig` as ``study_schema``, :class:`DetectConfig` as ``detect_schema`` and
+    the synthetic generator's schemas."""
     from hydra.core.config_store import ConfigStore
 
     register_synth_configs()
     ConfigStore.instance().store(name=SCHEMA_NAME, node=StudyConfig)
+    ConfigStore.instance().store(name="detect_schema", node=DetectConfig)

@@ -14,10 +14,10 @@ from split_factory import write_tiny_split
 from uavfuse.data import AntiUAVDataset
 from uavfuse.degrade import LOST, Degradation, frame_maps
 from uavfuse.evaluation import evaluate_records
+from uavfuse.fusion.methods import stream_conflict
 from uavfuse.records.inference import predict_split
 from uavfuse.records.schema import read_records
 from uavfuse.robustness.conditions import Condition
-from uavfuse.robustness.evaluate import stream_conflict
 from uavfuse.robustness.records import paired_views
 from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.inference import infer_stream, records_config

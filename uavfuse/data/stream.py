@@ -39,6 +39,7 @@ from uavfuse.errors import ConfigError, DatasetError
 __all__ = [
     "DEFAULT_IMG_SIZE",
     "FrameSource",
+    "frame_batch",
     "IMAGENET_MEAN",
     "IMAGENET_STD",
     "iter_split_batches",
@@ -99,6 +100,26 @@ def normalise_images(images: torch.Tensor) -> torch.Tensor:
     return x.sub_(_OFFSET.to(x.device))
 
 
+def frame_batch(images: np.ndarray, rows: list[tuple]) -> dict:
+    """The batch (format: module doc) of letterboxed ``images`` uint8 [B, H', W', 3] and one row per image:
+    ``(sequence, frame, orig_size (W, H), ratio, pad, gt_exist, gt_box, lost)``."""
+    count = len(rows)
+    names, frames, sizes, ratios, pads, exist, boxes, lost = zip(*rows, strict=True)
+    return {
+        "images": to_image_tensor(images),
+        "meta": {
+            "sequence": list(names),
+            "frame": np.asarray(frames, dtype=np.int64),
+            "orig_size": np.asarray(sizes, dtype=np.int64).reshape(count, 2),
+            "ratio": np.asarray(ratios, dtype=np.float64).reshape(count, 2),
+            "pad": np.asarray(pads, dtype=np.int64).reshape(count, 2),
+            "gt_exist": np.asarray(exist, dtype=bool),
+            "gt_box": np.asarray(boxes, dtype=np.float64).reshape(count, 4),
+            "lost": np.asarray(lost, dtype=bool),
+        },
+    }
+
+
 def iter_split_batches(
     dataset: AntiUAVDataset,
     modality: str,
@@ -125,21 +146,7 @@ def iter_split_batches(
     rows: list[tuple] = []
 
     def flush() -> dict:
-        count = len(rows)
-        names, frames, sizes, ratios, pads, exist, boxes, lost = zip(*rows, strict=True)
-        batch = {
-            "images": to_image_tensor(buffer[:count]),
-            "meta": {
-                "sequence": list(names),
-                "frame": np.asarray(frames, dtype=np.int64),
-                "orig_size": np.asarray(sizes, dtype=np.int64).reshape(count, 2),
-                "ratio": np.asarray(ratios, dtype=np.float64).reshape(count, 2),
-                "pad": np.asarray(pads, dtype=np.int64).reshape(count, 2),
-                "gt_exist": np.asarray(exist, dtype=bool),
-                "gt_box": np.asarray(boxes, dtype=np.float64).reshape(count, 4),
-                "lost": np.asarray(lost, dtype=bool),
-            },
-        }
+        batch = frame_batch(buffer[: len(rows)], rows)
         rows.clear()
         return batch
 

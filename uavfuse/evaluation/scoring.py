@@ -39,8 +39,9 @@ import numpy as np
 from uavfuse.fusion.methods import MethodOutput
 from uavfuse.metrics import (
     COCO_IOU_THRESHOLDS,
+    AccCounts,
     CalibrationResult,
-    antiuav_acc_from_iou,
+    antiuav_acc_counts,
     auroc,
     average_precision_from_iou,
     calibration_from_confidence,
@@ -81,10 +82,13 @@ def score_candidates(out: MethodOutput, paired: PairedFrames) -> Scored:
     return Scored(present, source_present, iou)
 
 
-def acc_per_sequence(out: MethodOutput, scored: Scored, paired: PairedFrames, theta: float, variant: str):
-    """Acc of each sequence (float64[num_sequences]) for the boxes emitted at ``theta``."""
+def acc_counts(
+    out: MethodOutput, scored: Scored, paired: PairedFrames, theta: float, variant: str
+) -> AccCounts:
+    """The additive Acc counts of each sequence (:class:`~uavfuse.metrics.AccCounts`) for the boxes
+    emitted at ``theta``: counts of successive batches of a stream add up to the whole stream's."""
     emitted = out.emitted(theta)
-    return antiuav_acc_from_iou(
+    return antiuav_acc_counts(
         np.where(emitted, scored.iou, 0.0),
         ~emitted,
         scored.present,
@@ -92,6 +96,11 @@ def acc_per_sequence(out: MethodOutput, scored: Scored, paired: PairedFrames, th
         variant=variant,
         num_seqs=len(paired.sequences),
     )
+
+
+def acc_per_sequence(out: MethodOutput, scored: Scored, paired: PairedFrames, theta: float, variant: str):
+    """Acc of each sequence (float64[num_sequences]) for the boxes emitted at ``theta``."""
+    return acc_counts(out, scored, paired, theta, variant).acc()
 
 
 def calibrate_theta(

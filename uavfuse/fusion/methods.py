@@ -31,7 +31,7 @@ import torch
 from torch import Tensor
 
 from uavfuse.errors import ConfigError
-from uavfuse.evidential import Opinion, encode_opinion, fuse, gated_fusion
+from uavfuse.evidential import Opinion, conflict, encode_opinion, fuse, gated_fusion
 from uavfuse.records.paired import PairedFrames, StreamFrames
 
 STREAM_METHODS = {"ir": "infrared", "rgb": "visible"}
@@ -108,6 +108,12 @@ def stream_opinion(stream: StreamOutputs, encoding: str) -> Opinion:
 def stream_opinions(paired: PairedFrames, encoding: str) -> dict[str, Opinion]:
     """Each stream's frame opinion (float64 tensors) under ``encoding``."""
     return {m: stream_opinion(StreamOutputs.of(s), encoding) for m, s in paired.streams.items()}
+
+
+def stream_conflict(paired: PairedFrames, encoding: str) -> np.ndarray:
+    """C per frame (float64 [N]) between the visible and the infrared opinion under ``encoding``."""
+    opinions = stream_opinions(paired, encoding)
+    return conflict(*(opinions[m] for m in FUSION_ORDER)).numpy()
 
 
 def check_method(method: str) -> str:

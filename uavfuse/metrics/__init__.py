@@ -4,7 +4,15 @@ Boxes are ``[x, y, w, h]`` (top-left corner, width, height, no +1); an all-NaN r
 Bad input raises ``ValueError`` naming the argument.
 """
 
-from .antiuav import ACC_VARIANTS, antiuav_acc, antiuav_acc_arrays, antiuav_acc_dataset, antiuav_acc_from_iou
+from .antiuav import (
+    ACC_VARIANTS,
+    AccCounts,
+    antiuav_acc,
+    antiuav_acc_arrays,
+    antiuav_acc_counts,
+    antiuav_acc_dataset,
+    antiuav_acc_from_iou,
+)
 from .boxes import iou_matrix_xywh, iou_xywh
 from .calibration import CalibrationResult, calibration_from_confidence, top_label_calibration
 from .detection import (
@@ -21,12 +29,14 @@ from .ranking import SparsificationResult, auroc, sparsification, spearman_rho
 
 __all__ = [
     "ACC_VARIANTS",
+    "AccCounts",
     "COCO_IOU_THRESHOLDS",
     "CalibrationResult",
     "PresenceScores",
     "SparsificationResult",
     "antiuav_acc",
     "antiuav_acc_arrays",
+    "antiuav_acc_counts",
     "antiuav_acc_dataset",
     "antiuav_acc_from_iou",
     "auroc",

@@ -22,6 +22,7 @@ or sequences; the list form converts its input and calls the array form.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -73,14 +74,32 @@ def antiuav_acc_arrays(
     return antiuav_acc_from_iou(iou, empty, present, seq, variant=variant, num_seqs=n_seq)
 
 
-def antiuav_acc_from_iou(iou, empty, exist, seq_id, *, variant: str = "antiuav", num_seqs: int | None = None):
-    """Acc per sequence from per-frame IoUs, for callers that score boxes against their own GT.
+class AccCounts(NamedTuple):
+    """The additive parts of Acc per sequence (float64 ``(num_seqs,)`` each): ``score`` Σ_t of the frame
+    scores, ``frames`` T, ``misses`` Σ_t m_t·δ(v_t) and ``denom`` D of the variant (misses and denom 0 for
+    ``sa``). Counts of the same sequences over disjoint frames add up (``a + b``), so a stream of frames
+    is scored batch by batch in constant memory; :meth:`acc` is the formula of the module docs."""
 
-    iou: float ``(N,)``, the IoU of the frame's prediction with its GT (read only where the target is
-    present and the prediction non-empty; 0 where a fused box came from a modality that marks the
-    target absent). empty: bool ``(N,)``, the prediction is empty. exist, seq_id, variant and num_seqs
-    as in :func:`antiuav_acc_arrays`. Returns float64 ``(num_seqs,)``.
-    """
+    score: np.ndarray
+    frames: np.ndarray
+    misses: np.ndarray
+    denom: np.ndarray
+
+    def __add__(self, other: AccCounts) -> AccCounts:  # type: ignore[override]
+        return AccCounts(*(a + b for a, b in zip(self, other, strict=True)))
+
+    def acc(self) -> np.ndarray:
+        """Acc per sequence (NaN for a sequence without frames)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            acc = self.score / self.frames
+        rate = np.divide(self.misses, self.denom, out=np.zeros_like(self.misses), where=self.denom > 0)
+        return acc - ALPHA * rate**BETA
+
+
+def antiuav_acc_counts(
+    iou, empty, exist, seq_id, *, variant: str = "antiuav", num_seqs: int | None = None
+) -> AccCounts:
+    """The :class:`AccCounts` of per-frame IoUs; arguments as in :func:`antiuav_acc_from_iou`."""
     if variant not in ACC_VARIANTS:
         raise ValueError(f"variant must be one of {ACC_VARIANTS}, got {variant!r}")
     present = as_bool_vector(exist, "exist")
@@ -91,20 +110,29 @@ def antiuav_acc_from_iou(iou, empty, exist, seq_id, *, variant: str = "antiuav",
     n_seq = (int(seq.max()) + 1 if n else 0) if num_seqs is None else int(num_seqs)
     scored = present & ~empty
     frame_score = np.where(present, np.where(scored, iou, 0.0), empty.astype(np.float64))
-    n_frames = np.bincount(seq, minlength=n_seq).astype(np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        acc = np.bincount(seq, weights=frame_score, minlength=n_seq) / n_frames
-    if variant != "sa":
-        miss = present & empty
-        if variant == "edtc":
-            miss |= scored & (iou < EDTC_MISS_IOU)
-            denom = n_frames
-        else:
-            denom = np.bincount(seq, weights=present.astype(np.float64), minlength=n_seq)
-        n_miss = np.bincount(seq, weights=miss.astype(np.float64), minlength=n_seq)
-        rate = np.divide(n_miss, denom, out=np.zeros(n_seq), where=denom > 0)
-        acc = acc - ALPHA * rate**BETA
-    return acc
+
+    def per_sequence(weights: np.ndarray) -> np.ndarray:
+        return np.bincount(seq, weights=weights.astype(np.float64), minlength=n_seq).astype(np.float64)
+
+    frames = np.bincount(seq, minlength=n_seq).astype(np.float64)
+    if variant == "sa":
+        return AccCounts(per_sequence(frame_score), frames, np.zeros(n_seq), np.zeros(n_seq))
+    miss = present & empty
+    if variant == "edtc":
+        miss |= scored & (iou < EDTC_MISS_IOU)
+    denom = frames if variant == "edtc" else per_sequence(present)
+    return AccCounts(per_sequence(frame_score), frames, per_sequence(miss), denom)
+
+
+def antiuav_acc_from_iou(iou, empty, exist, seq_id, *, variant: str = "antiuav", num_seqs: int | None = None):
+    """Acc per sequence from per-frame IoUs, for callers that score boxes against their own GT.
+
+    iou: float ``(N,)``, the IoU of the frame's prediction with its GT (read only where the target is
+    present and the prediction non-empty; 0 where a fused box came from a modality that marks the
+    target absent). empty: bool ``(N,)``, the prediction is empty. exist, seq_id, variant and num_seqs
+    as in :func:`antiuav_acc_arrays`. Returns float64 ``(num_seqs,)``.
+    """
+    return antiuav_acc_counts(iou, empty, exist, seq_id, variant=variant, num_seqs=num_seqs).acc()
 
 
 def _frames_to_arrays(pred: Sequence, gt: Sequence, exist: Sequence, where: str):

@@ -25,7 +25,7 @@ from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import sampled_frames
 from uavfuse.data.stream import FrameSource, clean_frames, iter_split_batches, normalise_images
 from uavfuse.detector import detect_frames, inference_copy
-from uavfuse.records.schema import ATTRIBUTES
+from uavfuse.records.schema import ATTRIBUTES, BOX_COLUMNS, GT_COLUMNS, VAR_COLUMNS
 
 
 def _attribute_columns(dataset: AntiUAVDataset, sequences: list[str]) -> dict[str, pd.Series]:
@@ -37,6 +37,38 @@ def _attribute_columns(dataset: AntiUAVDataset, sequences: list[str]) -> dict[st
     out = {flag: rows[flag].astype("boolean") for flag in ATTRIBUTES}
     out["TC_tier"] = rows["TC_tier"].astype("string")
     return out
+
+
+def batch_records(model: torch.nn.Module, images: torch.Tensor, meta: dict[str, Any], conf_thres: float):
+    """The record columns (schema of :mod:`uavfuse.records.schema`, all but ``sequence`` and the attribute
+    columns) of one batch (format of :mod:`uavfuse.data.stream`; ``images`` normalised, on the model's
+    device): ``{column: numpy array [B]}``, float64 for every measured value."""
+    frames, box = detect_frames(model, images, meta, conf_thres)
+    det = frames.detected.cpu().numpy()
+    f64 = {
+        name: getattr(frames, name).double().cpu().numpy() for name in frames._fields if name != "detected"
+    }
+    exist = np.asarray(meta["gt_exist"], dtype=bool)
+    gt = np.where(exist[:, None], np.asarray(meta["gt_box"], dtype=np.float64), np.nan)
+    var, size = f64["var_xywh"], np.asarray(meta["orig_size"])
+    return {
+        "frame": np.asarray(meta["frame"], dtype=np.int64),
+        "gt_exist": exist,
+        **{name: gt[:, i] for i, name in enumerate(GT_COLUMNS)},
+        "detected": det.astype(bool),
+        **{name: box[:, i] for i, name in enumerate(BOX_COLUMNS)},
+        "objectness": np.where(det, f64["objectness"], np.nan),
+        "confidence": np.where(det, f64["confidence"], np.nan),
+        "evidence_uav": f64["evidence"][:, 0],
+        "evidence_bg": f64["evidence"][:, 1],
+        "b_uav": f64["belief"][:, 0],
+        "b_bg": f64["belief"][:, 1],
+        "u": f64["uncertainty"],
+        "sigma2": f64["sigma2"],
+        **{name: var[:, i] for i, name in enumerate(VAR_COLUMNS)},
+        "frame_w": size[:, 0].astype(np.int64),
+        "frame_h": size[:, 1].astype(np.int64),
+    }
 
 
 def predict_split(
@@ -58,12 +90,8 @@ def predict_split(
     ``progress`` False prints none."""
     model = inference_copy(model).to(device, memory_format=torch.channels_last)
     total = sum(int(sampled_frames(seq.num_frames, frame_stride).size) for seq in dataset)
-    columns: dict[str, list[np.ndarray]] = {}
+    batches: list[dict[str, np.ndarray]] = []
     sequences: list[str] = []
-
-    def add(name: str, value: Any) -> None:
-        columns.setdefault(name, []).append(np.asarray(value))
-
     counter = Progress(label or modality, f"records {dataset.split}", total, "frames", show=progress)
     with torch.inference_mode(), counter:
         for batch in iter_split_batches(
@@ -74,60 +102,15 @@ def predict_split(
             frame_stride=frame_stride,
             source=source,
         ):
-            meta = batch["meta"]
             images = normalise_images(batch["images"].to(device))
-            frames, box = detect_frames(model, images, meta, conf_thres)
-            det = frames.detected.cpu().numpy()
-            f64 = {
-                name: getattr(frames, name).double().cpu().numpy()
-                for name in frames._fields
-                if name != "detected"
-            }
-            sequences.extend(meta["sequence"])
-            add("frame", meta["frame"])
-            add("gt_exist", meta["gt_exist"])
-            add("gt_box", meta["gt_box"])
-            add("detected", det)
-            add("box", box)
-            add("objectness", np.where(det, f64["objectness"], np.nan))
-            add("confidence", np.where(det, f64["confidence"], np.nan))
-            add("evidence", f64["evidence"])
-            add("belief", f64["belief"])
-            add("u", f64["uncertainty"])
-            add("sigma2", f64["sigma2"])
-            add("var", f64["var_xywh"])
-            add("orig_size", meta["orig_size"])
-            counter.advance(len(det))
-    cat = {name: np.concatenate(parts) for name, parts in columns.items()}
-    gt, box, var, size = cat["gt_box"], cat["box"], cat["var"], cat["orig_size"]
-    gt = np.where(cat["gt_exist"][:, None], gt, np.nan)
-    frame = {
-        "sequence": pd.array(sequences, dtype="string"),
-        "frame": cat["frame"].astype(np.int64),
-        "gt_exist": cat["gt_exist"].astype(bool),
-        "gt_x": gt[:, 0],
-        "gt_y": gt[:, 1],
-        "gt_w": gt[:, 2],
-        "gt_h": gt[:, 3],
-        "detected": cat["detected"].astype(bool),
-        "box_x": box[:, 0],
-        "box_y": box[:, 1],
-        "box_w": box[:, 2],
-        "box_h": box[:, 3],
-        "objectness": cat["objectness"],
-        "confidence": cat["confidence"],
-        "evidence_uav": cat["evidence"][:, 0],
-        "evidence_bg": cat["evidence"][:, 1],
-        "b_uav": cat["belief"][:, 0],
-        "b_bg": cat["belief"][:, 1],
-        "u": cat["u"],
-        "sigma2": cat["sigma2"],
-        "var_x": var[:, 0],
-        "var_y": var[:, 1],
-        "var_w": var[:, 2],
-        "var_h": var[:, 3],
-        "frame_w": size[:, 0].astype(np.int64),
-        "frame_h": size[:, 1].astype(np.int64),
-        **_attribute_columns(dataset, sequences),
-    }
-    return pd.DataFrame(frame)
+            batches.append(batch_records(model, images, batch["meta"], conf_thres))
+            sequences.extend(batch["meta"]["sequence"])
+            counter.advance(len(batch["meta"]["frame"]))
+    columns = {name: np.concatenate([b[name] for b in batches]) for name in batches[0]}
+    return pd.DataFrame(
+        {
+            "sequence": pd.array(sequences, dtype="string"),
+            **columns,
+            **_attribute_columns(dataset, sequences),
+        }
+    )

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -91,8 +92,10 @@ class PairedFrames:
         )
 
 
-def _stream_frames(table: pd.DataFrame, suffix: str) -> StreamFrames:
-    col = lambda name: table[f"{name}{suffix}"].to_numpy()  # noqa: E731
+def stream_frames(columns: Mapping[str, Any], suffix: str = "") -> StreamFrames:
+    """One stream's :class:`StreamFrames` from its record columns (a DataFrame or ``{column: array}``),
+    named ``<column><suffix>``."""
+    col = lambda name: np.asarray(columns[f"{name}{suffix}"])  # noqa: E731
     cols = lambda names: np.stack([col(n).astype(np.float64) for n in names], axis=1)  # noqa: E731
     return StreamFrames(
         gt_exist=col("gt_exist").astype(bool),
@@ -104,6 +107,22 @@ def _stream_frames(table: pd.DataFrame, suffix: str) -> StreamFrames:
         uncertainty=col("u").astype(np.float64),
         sigma2=col("sigma2").astype(np.float64),
         frame_area=col("frame_w").astype(np.float64) * col("frame_h").astype(np.float64),
+    )
+
+
+def pair_sequence_batch(sequence: str, columns: Mapping[str, Mapping[str, Any]]) -> PairedFrames:
+    """The same frames of one sequence in every stream (``{modality: record columns}``, e.g. of
+    ``uavfuse.records.inference.batch_records``, each holding ``frame``) as :class:`PairedFrames`, in the
+    given order: the live counterpart of :func:`pair_records`, without a join."""
+    frames = [np.asarray(c["frame"], dtype=np.int64) for c in columns.values()]
+    if not frames or any(not np.array_equal(f, frames[0]) for f in frames[1:]):
+        raise DatasetError(f"{sequence}: the streams' batches must hold the same frames in the same order")
+    return PairedFrames(
+        sequences=(sequence,),
+        sequence_id=np.zeros(len(frames[0]), dtype=np.int64),
+        frame=frames[0],
+        streams={m: stream_frames(c) for m, c in columns.items()},
+        attributes=None,
     )
 
 
@@ -133,6 +152,6 @@ def pair_records(records: Mapping[str, pd.DataFrame]) -> PairedFrames:
         sequences=tuple(str(s) for s in sequences),
         sequence_id=codes.astype(np.int64),
         frame=joined["frame"].to_numpy(np.int64),
-        streams={m: _stream_frames(joined, f"@{m}") for m in records},
+        streams={m: stream_frames(joined, f"@{m}") for m in records},
         attributes=_attributes(records),
     )

@@ -17,9 +17,6 @@ report is replaced only once the new one is complete), then logged with ``log_ar
 from __future__ import annotations
 
 import functools
-import shutil
-import tempfile
-import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -27,6 +24,8 @@ from pathlib import Path
 
 import mlflow
 import pandas as pd
+
+from uavfuse.staging import staged_dir
 
 from . import figures as fig
 from . import tables as tab
@@ -314,15 +313,6 @@ def _superseded_section(study: StudyRuns) -> str:
     return text
 
 
-def replace_dir(tmp: Path, out: Path) -> None:
-    """Move the finished ``tmp`` folder to ``out``, replacing an existing one only at the end."""
-    old = out.with_name(f".{out.name}.old-{uuid.uuid4().hex[:8]}")
-    if out.exists():
-        out.rename(old)
-    tmp.rename(out)
-    shutil.rmtree(old, ignore_errors=True)
-
-
 def build_report(
     tracking_uri: str,
     experiment: str,
@@ -343,10 +333,8 @@ def build_report(
     selection = select_runs(study, lam=lam, encoding=encoding, theta_cls=theta_cls)
     missing = missing_runs(study, expected)
     out = Path(out_dir) if out_dir is not None else Path("reports") / experiment.replace("/", "_")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
     parent = study.parent_run_id if log_to_parent else None
-    try:
+    with staged_dir(out) as tmp:
         tables = _tables(study, selection)
         for table in tables:
             write_table(table, tmp / "tables")
@@ -368,10 +356,6 @@ def build_report(
         parts.append("## Figures\n")
         parts += [f"### {title}\n\n{text}\n" for _, title, text in figure_lines]
         (tmp / "report.md").write_text("\n".join(parts), encoding="utf-8")
-        replace_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     if parent is not None:
         mlflow.MlflowClient(tracking_uri).log_artifacts(parent, str(out), artifact_path="report")
     return ReportResult(

@@ -23,8 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uavfuse.evaluation.scoring import FAILURE_IOU, calibrate_theta, score_candidates, split_metrics
-from uavfuse.evidential import conflict
-from uavfuse.fusion.methods import GateFn, MethodOutput, apply_method, stream_opinions
+from uavfuse.fusion.methods import FUSION_ORDER, GateFn, MethodOutput, apply_method
 from uavfuse.records.paired import PairedFrames
 from uavfuse.study.evaluations import expand_jobs
 
@@ -39,7 +38,6 @@ METRICS = (
     "conflict_max",
     "u_fused_median",
 )
-CONFLICT_STREAMS = ("visible", "infrared")
 
 
 @dataclass(frozen=True)
@@ -73,15 +71,9 @@ def calibrated_thetas(
     return out
 
 
-def stream_conflict(paired: PairedFrames, encoding: str) -> np.ndarray:
-    """C per frame between the visible and infrared opinions under ``encoding`` (float64 [N])."""
-    opinions = stream_opinions(paired, encoding)
-    return conflict(*(opinions[m] for m in CONFLICT_STREAMS)).numpy()
-
-
 def both_detect(paired: PairedFrames) -> np.ndarray:
     """bool [N]: the frames where the visible and the infrared stream both detect."""
-    return np.logical_and(*(paired.stream(m).detected for m in CONFLICT_STREAMS))
+    return np.logical_and(*(paired.stream(m).detected for m in FUSION_ORDER))
 
 
 def decision_correct(out: MethodOutput, paired: PairedFrames, theta: float) -> np.ndarray:

@@ -12,8 +12,6 @@ MLflow run (``kind=robustness``) under the study's parent run holding the report
 
 from __future__ import annotations
 
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,8 +22,7 @@ from omegaconf import DictConfig, OmegaConf
 from uavfuse.console import ProgressLine, say
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import ENCODINGS
-from uavfuse.fusion.methods import METHODS
-from uavfuse.report.build import replace_dir
+from uavfuse.fusion.methods import METHODS, stream_conflict
 from uavfuse.report.render import write_table
 from uavfuse.robustness import figures
 from uavfuse.robustness.conditions import Condition, conditions, parse_corruption
@@ -37,7 +34,6 @@ from uavfuse.robustness.evaluate import (
     decision_correct,
     method_output,
     settings,
-    stream_conflict,
 )
 from uavfuse.robustness.findings import findings
 from uavfuse.robustness.records import (
@@ -55,6 +51,7 @@ from uavfuse.robustness.tables import (
     robustness_tidy,
     views_table,
 )
+from uavfuse.staging import staged_dir
 from uavfuse.study.driver import check_dataset, study_tracking
 from uavfuse.study.evaluations import dataset_kind
 from uavfuse.study.inference import records_stride
@@ -181,9 +178,7 @@ def _uncertainty_samples(keep, tidy: pd.DataFrame):
 def _write_report(
     out: Path, tidy, paired, views, conflicts, keep, about
 ) -> tuple[tuple[str, ...], tuple[Path, ...]]:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
-    try:
+    with staged_dir(out) as tmp:
         tables = [
             robustness_table(tidy, (f"Frames: {about['frames']}.",)),
             paired_table(paired),
@@ -205,10 +200,6 @@ def _write_report(
         (tmp / "findings.md").write_text(
             findings(tidy, paired, views_table(views).tidy, about), encoding="utf-8"
         )
-        replace_dir(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return tuple(t.key for t in tables), tuple(out / "figures" / p.name for p in drawn)
 
 

@@ -13,8 +13,10 @@ import itertools
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from mlflow.tracking import MlflowClient
 from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.config import EvalConfig
@@ -183,3 +185,24 @@ def run_evaluation(
         parent_run_id=tracking.parent_run_id,
         records={f"{s}/{m}": a for s in SPLITS for m, a in seed_artifacts.records[s].items()},
     )
+
+
+def evaluated_theta(cfg: DictConfig, job: EvalJob, seed_artifacts: SeedArtifacts) -> tuple[float, str] | None:
+    """The θ_cls that ``job``'s FINISHED evaluation run (θ calibrated on val, ``theta_cls=auto``) chose,
+    and that run's id: the run with exactly the identity :func:`run_evaluation` gives the job on these
+    artifacts with this code. None when the study's MLflow has no such run; a missing database is not
+    created."""
+    uri = str(cfg.logger.tracking_uri)
+    if uri.startswith("sqlite:///") and not Path(uri.removeprefix("sqlite:///")).is_file():
+        return None
+    experiment = MlflowClient(uri).get_experiment_by_name(cfg.study)
+    if experiment is None:
+        return None
+    ev = dataclasses.replace(eval_config(cfg), theta_cls="auto")
+    job = dataclasses.replace(job, theta_cls="auto")
+    inputs = seed_artifacts.input_keys(SPLITS, job.encoding, job.method)
+    identity = run_identity(cfg.study, job.seed, eval_settings(job, ev), inputs, code_version())
+    run_id = finished_run(uri, experiment.experiment_id, identity)
+    if run_id is None:
+        return None
+    return float(MlflowClient(uri).get_run(run_id).data.metrics[f"{CALIBRATION_SPLIT}/theta_cls"]), run_id

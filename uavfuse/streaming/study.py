@@ -1,0 +1,195 @@
+"""``uavfuse detect``: a trained study's detectors, fusion and gate on a video pair (``DetectConfig``).
+
+What the command uses, all looked up read-only (it trains and evaluates nothing):
+
+- the study: ``experiments/<study>.yaml`` composed with ``study_overrides``, for its input sizes, its
+  confidence threshold, its architecture and where its artifacts and MLflow database are;
+- the detectors: the study's evidential-stage weights of ``seed`` for each stream (the artifact store), or
+  ``weights.<modality>`` files loaded into the study's architecture. A file must hold every tensor of
+  that network, heads included (an evidential-stage state_dict): any other variant is an error naming it;
+- θ_cls: ``auto`` reads the θ the study's evaluation calibrated on val for this method, λ and encoding:
+  the FINISHED MLflow run with the identity the main job gives that evaluation on these artifacts
+  (:func:`uavfuse.study.evaluations.evaluated_theta`); a number is used as given. Explicit weight files
+  need a number, since the study never evaluated them;
+- the gate MLP (``method=gated``): the study's gate of ``seed`` for the encoding.
+
+The run itself is :func:`uavfuse.streaming.run.run_detect`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from hydra import compose
+from hydra.errors import MissingConfigException
+from omegaconf import DictConfig, OmegaConf
+
+from uavfuse.console import say
+from uavfuse.data.stream import resolve_img_size
+from uavfuse.detector import YOLOv5, load_yolov5_state_dict, resolve_device
+from uavfuse.errors import ConfigError
+from uavfuse.evaluation.job import check_theta
+from uavfuse.evidential import ENCODINGS
+from uavfuse.fusion.methods import STREAM_METHODS, check_method, required_modalities
+from uavfuse.streaming.inputs import PairedInput, open_sequence, open_videos
+from uavfuse.streaming.pipeline import Rule, StreamingDetector
+from uavfuse.streaming.run import rule_label, run_detect
+from uavfuse.study.artifacts import ArtifactStore, MissingArtifactError
+from uavfuse.study.evaluations import EvalJob, eval_config, evaluated_theta
+from uavfuse.study.streams import stream_cfg, train_seed
+from uavfuse.study.training import baseline_model, load_gate, load_stage_model, parse_settings, train_stream
+
+OWN_METHOD = {modality: method for method, modality in STREAM_METHODS.items()}
+
+
+def study_config(study: str, overrides: list[str]) -> DictConfig:
+    """The composed config of ``experiments/<study>.yaml`` under ``overrides``."""
+    try:
+        return compose(config_name="config", overrides=[f"experiment={study}", *overrides])
+    except MissingConfigException as err:
+        raise ConfigError(f"study={study}: no such study (experiments/{study}.yaml): {err}") from err
+
+
+def paired_input(cfg: DictConfig) -> PairedInput:
+    """The videos (``visible``, ``infrared``) or the ``sequence`` folder of the command."""
+    if cfg.sequence is not None:
+        if cfg.visible is not None or cfg.infrared is not None:
+            raise ConfigError("detect takes either sequence=<folder> or visible=/infrared= videos, not both")
+        return open_sequence(cfg.sequence)
+    return open_videos({"visible": cfg.visible, "infrared": cfg.infrared})
+
+
+def choose_method(method: str | None, modalities: tuple[str, ...]) -> str:
+    """``method``, or by default ``dbf`` with two streams and the stream's own with one; a method that
+    needs a stream the input lacks is a ConfigError."""
+    if method is None:
+        return OWN_METHOD[modalities[0]] if len(modalities) == 1 else "dbf"
+    needed = required_modalities(check_method(method), modalities)
+    missing = [m for m in needed if m not in modalities]
+    if missing:
+        raise ConfigError(
+            f"method={method} needs the {' and '.join(missing)} video; the input has {list(modalities)}"
+        )
+    return method
+
+
+def _placeholder_anchors(levels: int, per_level: int) -> list:
+    """Anchors of the right shape, overwritten by the file's (their values never matter)."""
+    return np.tile((8.0 * np.arange(1, per_level + 1))[None, :, None], (levels, 1, 2)).tolist()
+
+
+def file_detector(study: DictConfig, modality: str, path: str) -> YOLOv5:
+    """The study's network for ``modality`` (both heads), every tensor (anchors too) loaded from ``path``."""
+    model = parse_settings(stream_cfg(study, modality)).model
+    anchors = (
+        model.anchors
+        if isinstance(model.anchors, list)
+        else _placeholder_anchors(len(model.levels), model.anchors_per_level)
+    )
+    net = baseline_model(dataclasses.replace(model, init_from=None), anchors, gaussian=True, evidential=True)
+    report = load_yolov5_state_dict(net, Path(path).expanduser(), load_anchors=True)
+    if report.missing or report.skipped:
+        keys = ", ".join([*report.missing, *report.skipped][:4])
+        raise ConfigError(
+            f"{path}: not a {model.name} evidential-stage detector of the study (wrong variant?): "
+            f"{keys} missing or of another shape; detect needs both heads (Gaussian and evidential)"
+        )
+    return net.eval()
+
+
+def _study_store(study: DictConfig, what: str, err: MissingArtifactError) -> ConfigError:
+    return ConfigError(
+        f"{study.paths.artifacts}: {what} of study {study.study} are missing ({err}); detect trains nothing: "
+        "run the main job first (make run), or pass weights.visible= / weights.infrared= and theta_cls="
+    )
+
+
+def detect(cfg: DictConfig) -> dict[str, Any]:
+    """Run the command (module docs); returns the summary it wrote to ``<out>/summary.json``."""
+    source = paired_input(cfg)
+    modalities = tuple(m for m in ("visible", "infrared") if m in source.streams)
+    method = choose_method(cfg.method, modalities)
+    if cfg.encoding not in ENCODINGS:
+        raise ConfigError(f"encoding must be one of {ENCODINGS}, got {cfg.encoding!r}")
+    theta = check_theta(cfg.theta_cls)
+    if isinstance(cfg.batch_size, bool) or int(cfg.batch_size) < 1:
+        raise ConfigError(f"batch_size must be >= 1, got {cfg.batch_size!r}")
+    study = study_config(cfg.study, list(cfg.study_overrides))
+    seed = int(cfg.seed)
+    streams = required_modalities(method, modalities)
+    files = {m: cfg.weights.get(m) for m in streams}
+    store = ArtifactStore(study.paths.artifacts, read_only=True)
+    if all(files.values()):
+        models = {m: file_detector(study, m, files[m]) for m in streams}
+        weights = {m: str(Path(files[m]).expanduser()) for m in streams}
+    elif any(files.values()):
+        raise ConfigError(f"weights: give a file for every stream the method reads ({list(streams)}) or none")
+    else:
+        try:
+            trained = {m: train_stream(stream_cfg(study, m), m, seed, store)["evidential"] for m in streams}
+        except MissingArtifactError as err:
+            raise _study_store(study, f"the trained detectors of seed {seed}", err) from err
+        models = {m: load_stage_model(a) for m, a in trained.items()}
+        weights = {m: str(a.path) for m, a in trained.items()}
+    gate = None
+    theta_source = "given"
+    if method == "gated" or theta is None:
+        if any(files.values()):
+            raise ConfigError(
+                "with weights.* files pass theta_cls=<number>: auto reads the θ the study calibrated "
+                "for its own detectors" + (", and gated needs the study's gate" if method == "gated" else "")
+            )
+        try:
+            seed_artifacts = train_seed(
+                study, seed, store, gate_encodings=[cfg.encoding] * (method == "gated")
+            )
+        except MissingArtifactError as err:
+            raise _study_store(study, f"the records and gate of seed {seed}", err) from err
+        if method == "gated":
+            gate = load_gate(seed_artifacts.gate(cfg.encoding))
+        if theta is None:
+            lam = float(cfg.lam) if method in ("dbf", "dbf_doc") else float(eval_config(study).default_lambda)
+            job = EvalJob(seed, method, lam, cfg.encoding)
+            found = evaluated_theta(study, job, seed_artifacts)
+            if found is None:
+                raise ConfigError(
+                    f"theta_cls=auto: {study.logger.tracking_uri} has no finished evaluation of study "
+                    f"{study.study} for seed {seed}, method {method}, λ {lam:g}, encoding {cfg.encoding} "
+                    "with θ calibrated on val; run the main job (make run) or pass theta_cls=<number>"
+                )
+            theta, run_id = found
+            theta_source = f"mlflow run {run_id}"
+    device = resolve_device(cfg.device or study.trainer.accelerator)
+    sizes = OmegaConf.to_container(study.img_size, resolve=True) or {}
+    detector = StreamingDetector(
+        models,
+        {m: resolve_img_size(m, sizes.get(m)) for m in streams},
+        conf_thres=float(study.model.conf_thres),
+        device=device,
+    )
+    rule = Rule(
+        method=method,
+        theta=float(theta),
+        lam=float(cfg.lam),
+        encoding=cfg.encoding,
+        gate=gate,
+        acc_variant=eval_config(study).acc_variant,
+    )
+    origin = "weight files" if any(files.values()) else f"study {study.study} seed {seed}"
+    say(
+        f"[detect] {source.name}: {source.num_frames} paired frames of {', '.join(streams)}; "
+        f"{rule_label(rule)} ({theta_source}); detectors of {origin}"
+    )
+    about = {
+        "study": study.study,
+        "seed": seed,
+        "weights": weights,
+        "theta_source": theta_source,
+        "device": str(device),
+    }
+    return run_detect(
+        source, detector, rule, cfg.out, batch_size=int(cfg.batch_size), video=bool(cfg.video), about=about
+    )
