@@ -1,6 +1,6 @@
 """A random tiny evidential detector made confident by hand: it detects on every frame (shared by the
-inference and robustness tests, which need detections whatever the frames show), and a model stored as
-a stage's weights artifact."""
+inference, robustness and streaming tests, which need detections whatever the frames show), a variant
+whose opinion varies with the image, and a model stored as a stage's weights artifact."""
 
 import torch
 
@@ -20,6 +20,27 @@ def confident_model() -> YOLOv5:
             conv.bias.view(model.num_anchors, -1)[:, 4] = 4.0
         for conv in model.detect.evi:
             conv.bias.view(model.num_anchors, 2)[:, 0] = 8.0
+    return model.eval()
+
+
+def varied_model(gain: float = 30.0) -> YOLOv5:
+    """:func:`confident_model` whose opinion and σ̂² depend on the image: a random network's activations
+    fade to ~1e-6 by the heads, so batch norm is recalibrated on random inputs (unit-scale features) and
+    the evidence head's weights are multiplied by ``gain`` (box sizes kept at the anchors')."""
+    model = confident_model()
+    torch.manual_seed(1)
+    for module in model.modules():
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.reset_running_stats()
+            module.momentum = None  # a cumulative average over the calibration batches
+    model.train()
+    with torch.no_grad():
+        for _ in range(4):
+            model(torch.randn(4, 3, 64, 96))
+        for conv in model.detect.evi:
+            conv.weight.mul_(gain)
+        for conv in model.detect.m:  # box sizes stay the anchors' (unit-scale features would collapse them)
+            conv.weight.view(model.num_anchors, -1, *conv.weight.shape[1:])[:, 2:4] = 0.0
     return model.eval()
 
 

@@ -11,10 +11,17 @@ import mlflow
 import pandas as pd
 import pytest
 from mlflow.tracking import MlflowClient
+from study_factory import compose_study
 from study_factory import run_cli as uavfuse
 
 from uavfuse.evaluation import Evaluation
+from uavfuse.fusion.methods import apply_method
+from uavfuse.records.paired import pair_records
+from uavfuse.records.schema import read_records
+from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.mlflow_runs import ensure_experiment, log_evaluation
+from uavfuse.study.streams import stream_cfg, train_seed
+from uavfuse.study.training import train_stream
 
 pytestmark = pytest.mark.slow
 
@@ -292,3 +299,61 @@ def test_the_robustness_study_without_a_main_job_says_to_run_it(tmp_path, monkey
     error = capsys.readouterr().err
     assert "the robustness study retrains nothing: run the main job first (make run)" in error
     assert not (tmp_path / "artifacts").exists() or not any((tmp_path / "artifacts").glob("*/*"))
+
+
+def test_detect_on_a_test_sequence_decides_what_the_evaluation_decided(main_job, capsys):
+    cfg = compose_study(["experiment=smoke"])
+    records = train_seed(cfg, 0, ArtifactStore(cfg.paths.artifacts, read_only=True)).records["test"]
+    tables = {m: read_records(a.path) for m, a in records.items()}
+    sequence = sorted(tables["infrared"]["sequence"].unique())[0]
+    folder = main_job / "data" / "synth" / "tiny" / "test" / sequence
+    out = main_job / "detect"
+    capsys.readouterr()
+    uavfuse("detect", f"sequence={folder}", "study=smoke", "seed=0", f"out={out}")
+    console = capsys.readouterr().out
+    assert sorted(p.name for p in out.iterdir()) == ["annotated.mp4", "frames.jsonl", "summary.json"]
+    summary = json.loads((out / "summary.json").read_text())
+    evaluated = runs(main_job, "smoke")
+    cell = evaluated[
+        (evaluated["tags.fusion"] == "dbf")
+        & (evaluated["tags.seed"] == "0")
+        & (evaluated["tags.lambda"] == "1.0")
+        & (evaluated["tags.encoding"] == "vacuous")
+        & (evaluated["tags.theta_cls"] == "auto")
+    ]
+    assert summary["theta_source"] in {f"mlflow run {r}" for r in cell["run_id"]}
+    assert summary["theta_cls"] == cell["metrics.val/theta_cls"].iloc[0]
+    assert f"Acc {summary['acc']:.3f}" in console and summary["method"] == "dbf"
+    # on the frames the study recorded, detect's decisions are the evaluation's
+    paired = pair_records({m: t[t["sequence"] == sequence] for m, t in tables.items()})
+    decided = apply_method("dbf", paired)
+    rows = {r["frame"]: r for r in map(json.loads, (out / "frames.jsonl").read_text().splitlines())}
+    assert len(rows) == summary["frames"] >= paired.num_frames
+    assert [rows[t]["emitted"] for t in paired.frame] == decided.emitted(summary["theta_cls"]).tolist()
+    assert [rows[t]["u"] for t in paired.frame] == pytest.approx(decided.uncertainty.tolist(), abs=1e-6)
+
+
+def test_detect_runs_one_stream_from_weight_files_and_refuses_bad_input(main_job, capsys, tmp_path):
+    folder = sorted((main_job / "data" / "synth" / "tiny" / "test").iterdir())[0]
+    cfg = compose_study(["experiment=smoke"])
+    store = ArtifactStore(cfg.paths.artifacts, read_only=True)
+    weights = train_stream(stream_cfg(cfg, "infrared"), "infrared", 0, store)
+    out = tmp_path / "ir"
+    uavfuse(
+        "detect",
+        f"infrared={folder / 'infrared.mp4'}",
+        "study=smoke",
+        f"weights.infrared={weights['evidential'].path / 'weights.pt'}",
+        "theta_cls=0.5",
+        "video=false",
+        f"out={out}",
+    )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["method"] == "ir" and summary["acc"] is None and summary["theta_source"] == "given"
+    assert sorted(p.name for p in out.iterdir()) == ["frames.jsonl", "summary.json"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        uavfuse("detect", f"visible={tmp_path / 'missing.mp4'}", "study=smoke", f"out={tmp_path / 'no'}")
+    assert exit_info.value.code == 1
+    assert "missing.mp4: video file does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()

@@ -1,11 +1,23 @@
 """Anti-UAV Acc: hand values per variant, limits, edge cases, array form vs a per-frame reference."""
 
+import functools
+import itertools
 import math
+import operator
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from uavfuse.metrics import antiuav_acc, antiuav_acc_arrays, antiuav_acc_dataset
+from uavfuse.metrics import (
+    AccCounts,
+    antiuav_acc,
+    antiuav_acc_arrays,
+    antiuav_acc_counts,
+    antiuav_acc_dataset,
+    antiuav_acc_from_iou,
+)
 
 GT = [10, 10, 10, 10]
 # frames: IoU 1 | IoU 1/3 | empty on present (miss) | empty on absent (1) | box on absent (0)
@@ -169,3 +181,26 @@ def test_absent_gt_rows_are_never_read():
     assert out[0] == pytest.approx(2 / 3 - 0.2, abs=1e-15)
     with pytest.raises(ValueError, match="gt_xywh: row 0 has a negative width"):
         antiuav_acc_arrays(np.full((1, 4), np.nan), [[0, 0, -4, 4]], [1], [0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 40),
+    cuts=st.lists(st.integers(0, 40), max_size=4),
+    variant=st.sampled_from(["antiuav", "edtc", "sa"]),
+    seed=st.integers(0, 2**16),
+)
+def test_counts_of_consecutive_batches_add_up_to_the_whole_streams_acc(n, cuts, variant, seed):
+    """Streaming Acc (``uavfuse detect``): summed per-batch counts give exactly the Acc of all frames."""
+    rng = np.random.default_rng(seed)
+    iou = rng.choice([0.0, 1e-6, 0.3, 1.0], n)
+    empty, exist = rng.random(n) < 0.3, rng.random(n) < 0.7
+    seq = rng.integers(0, 2, n)
+    whole = antiuav_acc_from_iou(iou, empty, exist, seq, variant=variant, num_seqs=2)
+    bounds = [0, *sorted(c for c in cuts if c < n), n]
+    parts = [
+        antiuav_acc_counts(iou[a:b], empty[a:b], exist[a:b], seq[a:b], variant=variant, num_seqs=2)
+        for a, b in itertools.pairwise(bounds)
+    ]
+    np.testing.assert_allclose(functools.reduce(operator.add, parts).acc(), whole, rtol=0, atol=1e-12)
+    assert isinstance(parts[0] + parts[-1], AccCounts)
