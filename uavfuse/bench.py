@@ -12,9 +12,10 @@ would) or ``batch_size`` frames per stream (batched throughput) through the stag
 ``decode`` (the next frame(s) of each stream the method needs, decoded from the dataset's videos by
 ``Sequence.frames``, cycling through the split's sequences in order, each stream on its own reader, so paired
 alignment is not kept, which does not change the cost), ``preprocess`` (letterbox to the stream's input size,
-copy to the device, ImageNet normalisation there), ``forward`` (one network per stream, batch norm folded into
-its convolutions, float32, optionally bf16 autocast), ``postprocess`` (``select_detection``: the selected
-detection, box and variances mapped back to original pixels) and ``fusion``
+copy to the device, ImageNet normalisation there, channels-last), ``forward`` (one network per stream, batch
+norm folded into its convolutions, channels-last as in record inference, float32, optionally bf16 autocast),
+``postprocess`` (``select_detection``: the selected detection, box and variances mapped back to original
+pixels) and ``fusion``
 (:func:`uavfuse.fusion.methods.decide`, the code the evaluation runs: the streams' opinions, the method's
 operator, DMS selection and the output gate, vectorised in torch over the batch on the device). Everything
 runs under ``torch.inference_mode``; on CUDA each stage boundary calls ``torch.cuda.synchronize`` before the
@@ -178,9 +179,10 @@ class NetworkInputs(NamedTuple):
 
 def preprocess(frames: Sequence[np.ndarray], hw: tuple[int, int], device: torch.device) -> NetworkInputs:
     """Letterbox each H×W×3 uint8 RGB frame to ``hw`` = (H, W), move it to ``device`` and normalise it
-    there (ImageNet), as record inference does."""
+    there (ImageNet), channels last, as record inference does."""
     boxed = [letterbox(frame, hw, auto=False) for frame in frames]
     images = normalise_images(to_image_tensor(np.stack([b[0] for b in boxed])).to(device))
+    images = images.contiguous(memory_format=torch.channels_last)  # the layout record inference feeds
     ratio = torch.tensor([b[1] for b in boxed], dtype=torch.float32, device=device)
     pad = torch.tensor([b[2] for b in boxed], dtype=torch.float32, device=device)
     shapes = {frame.shape[:2] for frame in frames}
@@ -410,7 +412,7 @@ def run_bench(
     dataset = AntiUAVDataset(root, split)
     sources = {m: cycle_frames(dataset, m) for m in needed}
     pipeline = StreamingPipeline(
-        models={m: inference_copy(net).to(dev) for m, net in nets.items()},
+        models={m: inference_copy(net).to(dev, memory_format=torch.channels_last) for m, net in nets.items()},
         hw=hw,
         sources=sources,
         device=dev,

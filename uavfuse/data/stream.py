@@ -25,6 +25,7 @@ bookkeeping stays on the host in float64.
 
 from __future__ import annotations
 
+import collections.abc
 from collections.abc import Callable, Iterable, Iterator
 from numbers import Integral
 
@@ -76,7 +77,8 @@ def resolve_img_size(modality: str, img_size: tuple[int, int] | list[int] | None
     check_modality(modality)
     if img_size is None:
         return DEFAULT_IMG_SIZE[modality]
-    values = list(img_size) if isinstance(img_size, list | tuple) else []
+    listed = isinstance(img_size, collections.abc.Sequence) and not isinstance(img_size, str)
+    values = list(img_size) if listed else []  # a list, a tuple or an OmegaConf ListConfig
     if len(values) != 2 or not all(
         isinstance(v, Integral) and not isinstance(v, bool) and v >= 1 for v in values
     ):

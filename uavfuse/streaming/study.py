@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from hydra import compose
 from hydra.errors import MissingConfigException
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from uavfuse.console import say
 from uavfuse.data.stream import resolve_img_size
@@ -163,10 +163,9 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
             theta, run_id = found
             theta_source = f"mlflow run {run_id}"
     device = resolve_device(cfg.device or study.trainer.accelerator)
-    sizes = OmegaConf.to_container(study.img_size, resolve=True) or {}
     detector = StreamingDetector(
         models,
-        {m: resolve_img_size(m, sizes.get(m)) for m in streams},
+        {m: resolve_img_size(m, (study.img_size or {}).get(m)) for m in streams},
         conf_thres=float(study.model.conf_thres),
         device=device,
     )
