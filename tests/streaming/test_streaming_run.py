@@ -113,18 +113,17 @@ def test_detect_decides_what_the_evaluation_decides_on_the_same_frames(
 def test_batch_size_does_not_change_the_decisions_and_the_video_has_every_frame(setup, tmp_path):
     rule = Rule("abf", 0.5)
     source = open_sequence(setup["sequence"])
-    one = run_detect(source, detector(setup["model"]), rule, tmp_path / "one", batch_size=1, progress=False)
-    three = run_detect(
-        source, detector(setup["model"]), rule, tmp_path / "three", batch_size=3, progress=False
-    )
+    reused = detector(setup["model"])
+    one = run_detect(source, reused, rule, tmp_path / "one", batch_size=1, progress=False)
+    three = run_detect(source, reused, rule, tmp_path / "three", batch_size=3, progress=False)
     a, b = read_frames(tmp_path / "one"), read_frames(tmp_path / "three")
-    assert [r["emitted"] for r in a] == [r["emitted"] for r in b] and one["acc"] == pytest.approx(
-        three["acc"]
-    )
+    assert [r["emitted"] for r in a] == [r["emitted"] for r in b]
+    assert one["acc"] == pytest.approx(three["acc"])
     capture = cv2.VideoCapture(str(tmp_path / "one" / VIDEO_FILE))
     assert int(capture.get(cv2.CAP_PROP_FRAME_COUNT)) == one["frames"] == 8
     capture.release()
-    assert one["fps"]["end_to_end"] > 0 and one["fps"]["model"] >= one["fps"]["end_to_end"]
+    for summary in (one, three):  # time inside the networks ≤ the wall time, in every run of one detector
+        assert summary["fps"]["end_to_end"] > 0 and summary["fps"]["model"] >= summary["fps"]["end_to_end"]
 
 
 def _pair(folder, n):

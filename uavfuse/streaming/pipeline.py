@@ -119,21 +119,23 @@ class StreamingDetector:
             for m, model in self.models.items()
         }
 
+    def decide_batch(self, batch: PairedBatch, source: PairedInput, rule: Rule) -> BatchDecisions:
+        """One batch of ``source`` decided under ``rule``."""
+        with torch.inference_mode():
+            paired = pair_sequence_batch(source.name, self.records(batch))
+            gate = rule.gate if rule.method == "gated" else None
+            out = apply_method(rule.method, paired, lam=rule.lam, encoding=rule.encoding, gate=gate)
+        emitted = out.emitted(rule.theta)
+        if all(m in paired.streams for m in FUSION_ORDER):
+            conflict = stream_conflict(paired, rule.encoding)
+        else:
+            conflict = np.full(paired.num_frames, np.nan)
+        acc = None
+        if source.labelled:
+            acc = acc_counts(out, score_candidates(out, paired), paired, rule.theta, rule.acc_variant)
+        return BatchDecisions(batch, paired, out, emitted, conflict, acc)
+
     def decide(self, source: PairedInput, rule: Rule, batch_size: int) -> Iterator[BatchDecisions]:
         """Every batch of ``batch_size`` paired frames of ``source``, decided under ``rule``."""
-        batches = prefetch(paired_batches(source, self.input_hw, batch_size), depth=2)
-        with torch.inference_mode():
-            for batch in batches:
-                paired = pair_sequence_batch(source.name, self.records(batch))
-                gate = rule.gate if rule.method == "gated" else None
-                out = apply_method(rule.method, paired, lam=rule.lam, encoding=rule.encoding, gate=gate)
-                emitted = out.emitted(rule.theta)
-                if all(m in paired.streams for m in FUSION_ORDER):
-                    conflict = stream_conflict(paired, rule.encoding)
-                else:
-                    conflict = np.full(paired.num_frames, np.nan)
-                acc = None
-                if source.labelled:
-                    scored = score_candidates(out, paired)
-                    acc = acc_counts(out, scored, paired, rule.theta, rule.acc_variant)
-                yield BatchDecisions(batch, paired, out, emitted, conflict, acc)
+        for batch in prefetch(paired_batches(source, self.input_hw, batch_size), depth=2):
+            yield self.decide_batch(batch, source, rule)

@@ -163,7 +163,7 @@ def run_detect(
     """Stream ``source`` through ``detector`` under ``rule`` into ``out`` (module docs); returns the
     summary that ``summary.json`` holds."""
     out = Path(out).expanduser()
-    started = time.perf_counter()
+    started, model_started = time.perf_counter(), detector.clock.seconds
     acc = None
     counter = Progress("detect", source.name, source.num_frames, "frames", show=progress, min_seconds=10.0)
     with staged_dir(out) as folder:
@@ -177,6 +177,7 @@ def run_detect(
         finally:
             writer.close()
         seconds = time.perf_counter() - started
+        model_seconds = detector.clock.seconds - model_started
         frames = counter.done
         summary = {
             "input": {
@@ -188,7 +189,7 @@ def run_detect(
             "seconds": seconds,
             "fps": {
                 "end_to_end": frames / seconds if seconds > 0 else None,
-                "model": frames / detector.clock.seconds if detector.clock.seconds > 0 else None,
+                "model": frames / model_seconds if model_seconds > 0 else None,
             },
             "method": rule.method,
             "lambda": rule.lam,

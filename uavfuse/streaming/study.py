@@ -33,12 +33,12 @@ from uavfuse.detector import YOLOv5, load_yolov5_state_dict, resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.job import check_theta
 from uavfuse.evidential import ENCODINGS
-from uavfuse.fusion.methods import STREAM_METHODS, check_method, required_modalities
+from uavfuse.fusion.methods import FUSION_ORDER, STREAM_METHODS, check_method, required_modalities
 from uavfuse.streaming.inputs import PairedInput, open_sequence, open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import rule_label, run_detect
 from uavfuse.study.artifacts import ArtifactStore, MissingArtifactError
-from uavfuse.study.evaluations import EvalJob, eval_config, evaluated_theta
+from uavfuse.study.evaluations import LAMBDA_METHODS, EvalJob, eval_config, evaluated_theta
 from uavfuse.study.streams import stream_cfg, train_seed
 from uavfuse.study.training import baseline_model, load_gate, load_stage_model, parse_settings, train_stream
 
@@ -107,53 +107,46 @@ def _study_store(study: DictConfig, what: str, err: MissingArtifactError) -> Con
     )
 
 
-def detect(cfg: DictConfig) -> dict[str, Any]:
-    """Run the command (module docs); returns the summary it wrote to ``<out>/summary.json``."""
-    source = paired_input(cfg)
-    modalities = tuple(m for m in ("visible", "infrared") if m in source.streams)
-    method = choose_method(cfg.method, modalities)
-    if cfg.encoding not in ENCODINGS:
-        raise ConfigError(f"encoding must be one of {ENCODINGS}, got {cfg.encoding!r}")
-    theta = check_theta(cfg.theta_cls)
-    if isinstance(cfg.batch_size, bool) or int(cfg.batch_size) < 1:
-        raise ConfigError(f"batch_size must be >= 1, got {cfg.batch_size!r}")
-    study = study_config(cfg.study, list(cfg.study_overrides))
-    seed = int(cfg.seed)
-    streams = required_modalities(method, modalities)
+def detectors(cfg: DictConfig, study: DictConfig, streams: tuple[str, ...], store: ArtifactStore):
+    """``({modality: network}, {modality: where its weights are})``: the ``weights.*`` files when given for
+    every stream, else the study's evidential-stage artifacts of ``cfg.seed``."""
     files = {m: cfg.weights.get(m) for m in streams}
-    store = ArtifactStore(study.paths.artifacts, read_only=True)
     if all(files.values()):
-        models = {m: file_detector(study, m, files[m]) for m in streams}
-        weights = {m: str(Path(files[m]).expanduser()) for m in streams}
-    elif any(files.values()):
+        paths = {m: Path(files[m]).expanduser() for m in streams}
+        return {m: file_detector(study, m, str(path)) for m, path in paths.items()}, {
+            m: str(path) for m, path in paths.items()
+        }
+    if any(files.values()):
         raise ConfigError(f"weights: give a file for every stream the method reads ({list(streams)}) or none")
-    else:
-        try:
-            trained = {m: train_stream(stream_cfg(study, m), m, seed, store)["evidential"] for m in streams}
-        except MissingArtifactError as err:
-            raise _study_store(study, f"the trained detectors of seed {seed}", err) from err
-        models = {m: load_stage_model(a) for m, a in trained.items()}
-        weights = {m: str(a.path) for m, a in trained.items()}
-    gate = None
-    theta_source = "given"
+    seed = int(cfg.seed)
+    try:
+        trained = {m: train_stream(stream_cfg(study, m), m, seed, store)["evidential"] for m in streams}
+    except MissingArtifactError as err:
+        raise _study_store(study, f"the trained detectors of seed {seed}", err) from err
+    return {m: load_stage_model(a) for m, a in trained.items()}, {m: str(a.path) for m, a in trained.items()}
+
+
+def study_rule(cfg: DictConfig, study: DictConfig, method: str, store: ArtifactStore) -> tuple[Rule, str]:
+    """The decision rule and where its θ_cls came from (``given`` or ``mlflow run <id>``); θ ``auto`` and
+    the ``gated`` method's gate need the study's own detectors (no ``weights.*`` files)."""
+    theta, seed = check_theta(cfg.theta_cls), int(cfg.seed)
+    gate, source = None, "given"
     if method == "gated" or theta is None:
-        if any(files.values()):
+        if any(cfg.weights.get(m) for m in ("visible", "infrared")):
             raise ConfigError(
-                "with weights.* files pass theta_cls=<number>: auto reads the θ the study calibrated "
-                "for its own detectors" + (", and gated needs the study's gate" if method == "gated" else "")
+                "with weights.* files pass theta_cls=<number> and a method other than gated: the study's "
+                "calibrated θ and its gate belong to its own detectors"
             )
+        encodings = [cfg.encoding] if method == "gated" else []
         try:
-            seed_artifacts = train_seed(
-                study, seed, store, gate_encodings=[cfg.encoding] * (method == "gated")
-            )
+            seed_artifacts = train_seed(study, seed, store, gate_encodings=encodings)
         except MissingArtifactError as err:
             raise _study_store(study, f"the records and gate of seed {seed}", err) from err
         if method == "gated":
             gate = load_gate(seed_artifacts.gate(cfg.encoding))
         if theta is None:
-            lam = float(cfg.lam) if method in ("dbf", "dbf_doc") else float(eval_config(study).default_lambda)
-            job = EvalJob(seed, method, lam, cfg.encoding)
-            found = evaluated_theta(study, job, seed_artifacts)
+            lam = float(cfg.lam) if method in LAMBDA_METHODS else float(eval_config(study).default_lambda)
+            found = evaluated_theta(study, EvalJob(seed, method, lam, cfg.encoding), seed_artifacts)
             if found is None:
                 raise ConfigError(
                     f"theta_cls=auto: {study.logger.tracking_uri} has no finished evaluation of study "
@@ -161,7 +154,24 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
                     "with θ calibrated on val; run the main job (make run) or pass theta_cls=<number>"
                 )
             theta, run_id = found
-            theta_source = f"mlflow run {run_id}"
+            source = f"mlflow run {run_id}"
+    rule = Rule(method, float(theta), float(cfg.lam), cfg.encoding, gate, eval_config(study).acc_variant)
+    return rule, source
+
+
+def detect(cfg: DictConfig) -> dict[str, Any]:
+    """Run the command (module docs); returns the summary it wrote to ``<out>/summary.json``."""
+    source = paired_input(cfg)
+    method = choose_method(cfg.method, tuple(m for m in FUSION_ORDER if m in source.streams))
+    if cfg.encoding not in ENCODINGS:
+        raise ConfigError(f"encoding must be one of {ENCODINGS}, got {cfg.encoding!r}")
+    if isinstance(cfg.batch_size, bool) or int(cfg.batch_size) < 1:
+        raise ConfigError(f"batch_size must be >= 1, got {cfg.batch_size!r}")
+    study = study_config(cfg.study, list(cfg.study_overrides))
+    store = ArtifactStore(study.paths.artifacts, read_only=True)
+    streams = required_modalities(method, tuple(source.streams))
+    models, weights = detectors(cfg, study, streams, store)
+    rule, theta_source = study_rule(cfg, study, method, store)
     device = resolve_device(cfg.device or study.trainer.accelerator)
     detector = StreamingDetector(
         models,
@@ -169,26 +179,15 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
         conf_thres=float(study.model.conf_thres),
         device=device,
     )
-    rule = Rule(
-        method=method,
-        theta=float(theta),
-        lam=float(cfg.lam),
-        encoding=cfg.encoding,
-        gate=gate,
-        acc_variant=eval_config(study).acc_variant,
+    origin = (
+        "weight files" if any(cfg.weights.get(m) for m in streams) else f"study {study.study} seed {cfg.seed}"
     )
-    origin = "weight files" if any(files.values()) else f"study {study.study} seed {seed}"
     say(
         f"[detect] {source.name}: {source.num_frames} paired frames of {', '.join(streams)}; "
         f"{rule_label(rule)} ({theta_source}); detectors of {origin}"
     )
-    about = {
-        "study": study.study,
-        "seed": seed,
-        "weights": weights,
-        "theta_source": theta_source,
-        "device": str(device),
-    }
+    about = {"study": study.study, "seed": int(cfg.seed), "weights": weights, "theta_source": theta_source}
+    about["device"] = str(device)
     return run_detect(
         source, detector, rule, cfg.out, batch_size=int(cfg.batch_size), video=bool(cfg.video), about=about
     )
