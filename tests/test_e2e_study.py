@@ -324,13 +324,14 @@ def test_detect_on_a_test_sequence_decides_what_the_evaluation_decided(main_job,
     assert summary["theta_source"] in {f"mlflow run {r}" for r in cell["run_id"]}
     assert summary["theta_cls"] == cell["metrics.val/theta_cls"].iloc[0]
     assert f"Acc {summary['acc']:.3f}" in console and summary["method"] == "dbf"
-    # on the frames the study recorded, detect's decisions are the evaluation's
+    # on the frames the study recorded, detect's decisions are the evaluation's (the records ran in batches
+    # of trainer.infer_batch_size, detect at batch 1: float32 kernels may differ in the last bits)
     paired = pair_records({m: t[t["sequence"] == sequence] for m, t in tables.items()})
     decided = apply_method("dbf", paired)
     rows = {r["frame"]: r for r in map(json.loads, (out / "frames.jsonl").read_text().splitlines())}
     assert len(rows) == summary["frames"] >= paired.num_frames
     assert [rows[t]["emitted"] for t in paired.frame] == decided.emitted(summary["theta_cls"]).tolist()
-    assert [rows[t]["u"] for t in paired.frame] == pytest.approx(decided.uncertainty.tolist(), abs=1e-6)
+    assert [rows[t]["u"] for t in paired.frame] == pytest.approx(decided.uncertainty.tolist(), abs=1e-4)
 
 
 def test_detect_runs_one_stream_from_weight_files_and_refuses_bad_input(main_job, capsys, tmp_path):

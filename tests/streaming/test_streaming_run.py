@@ -12,7 +12,7 @@ import pytest
 import torch
 from detector_factory import confident_model, varied_model
 from split_factory import write_tiny_split
-from video_factory import SIZES, default_labels, write_labels, write_video
+from video_factory import SIZES, default_labels, write_frames, write_labels, write_video
 
 from uavfuse.data import AntiUAVDataset, DatasetError, PairingWarning
 from uavfuse.evaluation import evaluate_records
@@ -43,7 +43,7 @@ def setup(tmp_path_factory):
                 m,
                 img_size=HW,
                 frame_stride=1,
-                batch_size=3,
+                batch_size=1,  # the batch detect runs at: the same inputs give the same numbers
                 conf_thres=0.25,
                 device=torch.device("cpu"),
                 progress=False,
@@ -101,10 +101,10 @@ def test_detect_decides_what_the_evaluation_decides_on_the_same_frames(
         assert all(set(s) == STREAM_KEYS for s in row["streams"].values())
         assert (row["box"] is None) == (not ok)
         if ok:
-            np.testing.assert_allclose(row["box"], box, rtol=1e-5, atol=1e-4)
-        np.testing.assert_allclose([row["b_uav"], row["b_bg"], row["u"]], [*b, u], atol=1e-6)
+            assert row["box"] == box.tolist()
+        assert [row["b_uav"], row["b_bg"], row["u"]] == [*b, u]
     acc = evaluate_records(setup["records"], method, lam=lam, encoding=encoding, theta_cls=theta)["acc"]
-    assert summary["acc"] == pytest.approx(acc, abs=1e-6)
+    assert summary["acc"] == pytest.approx(acc, abs=1e-12)
     assert summary["frames"] == len(rows) and summary["emitted_frames"] == int(emitted.sum())
     assert json.loads((tmp_path / "out" / SUMMARY_FILE).read_text())["theta_cls"] == theta
     assert not (tmp_path / "out" / VIDEO_FILE).exists()
@@ -204,17 +204,20 @@ def test_a_stream_that_breaks_mid_way_leaves_no_outputs(setup, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["earlier.txt"]  # the earlier run is untouched
 
 
-def test_a_real_layout_sequence_with_frames_folders_and_empty_absent_rects(tmp_path):
+def test_a_real_layout_sequence_with_a_frames_folder_and_empty_absent_rects(tmp_path):
     folder = tmp_path / "20190925_111757_1_1"  # the release's sequence naming
+    write_video(folder / "infrared.mp4", 9, SIZES["infrared"])
+    write_frames(folder / "visible", 9, SIZES["visible"])  # the extracted-frames variant: 000001.jpg …
     for modality, size in SIZES.items():
-        write_video(folder / f"{modality}.mp4", 9, size)
         write_labels(folder / f"{modality}.json", default_labels(9, size))  # [] / [0,0,0,0] / [0] when absent
     source = open_sequence(folder)
     assert source.labelled and source.num_frames == 9 and source.name == folder.name
+    assert {m: s.info.kind for m, s in source.streams.items()} == {"infrared": "mp4", "visible": "frames"}
     summary = run_detect(source, detector(confident_model(), hw=(32, 32)), Rule("dbf", 0.5), tmp_path / "o")
     assert summary["frames"] == 9 and np.isfinite(summary["acc"])
+    assert len(read_frames(tmp_path / "o")) == 9
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error")  # equal lengths: no pairing warning
         assert open_sequence(folder).num_frames == 9
 
 
