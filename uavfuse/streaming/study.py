@@ -50,7 +50,9 @@ def study_config(study: str, overrides: list[str]) -> DictConfig:
     try:
         return compose(config_name="config", overrides=[f"experiment={study}", *overrides])
     except MissingConfigException as err:
-        raise ConfigError(f"study={study}: no such study (experiments/{study}.yaml): {err}") from err
+        lines = str(err).splitlines()
+        known = [line.strip() for line in lines if line.startswith("\t") and "provider=" not in line]
+        raise ConfigError(f"study={study}: {lines[0]} (the studies: {', '.join(known)})") from err
 
 
 def paired_input(cfg: DictConfig) -> PairedInput:
