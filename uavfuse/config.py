@@ -261,11 +261,12 @@ class DetectConfig:
     an RGB + thermal video pair. ``visible`` / ``infrared``: the videos (either may be left out: one
     stream), or ``sequence``: an Anti-UAV sequence folder (labels there give Acc). ``study``: the study of
     ``experiments/<study>.yaml`` (its detectors for ``seed``, its input sizes and threshold), composed
-    with ``study_overrides`` (quoted on the command line: ``'study_overrides=["paths.root=/scratch"]'``); ``weights``: files instead of the study's
-    detectors. ``method``: null = ``dbf`` with two streams, the stream's own (``ir`` / ``rgb``) with one;
-    ``theta_cls``: ``auto`` (the θ the study's evaluation calibrated for this method, read from MLflow)
-    or a number. ``video``: write ``annotated.mp4``; ``batch_size``: paired frames per forward pass;
-    ``device``: null = the study's ``trainer.accelerator``."""
+    with ``study_overrides`` (quoted on the command line: ``'study_overrides=["paths.root=/x"]'``);
+    ``weights``: files instead of the study's detectors. ``method``: null = ``dbf`` with two streams, the
+    stream's own (``ir`` / ``rgb``) with one; ``theta_cls``: ``auto`` (the θ the study's evaluation
+    calibrated for this method, read from MLflow) or a number. ``video``: write ``annotated.mp4``;
+    ``batch_size``: paired frames per forward pass; ``device``: null = the study's
+    ``trainer.accelerator``."""
 
     visible: str | None = None
     infrared: str | None = None
