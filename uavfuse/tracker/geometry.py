@@ -1,0 +1,109 @@
+"""Crops and score-map geometry of the SiamCAR-style tracker (CPU-sized; SiamCAR's own are 127 / 255 / 25×25).
+
+- **Template** :data:`TEMPLATE` = 64 px: the target box with context, SiamFC's rule — a square of side
+  ``s_z = sqrt((w + p)(h + p))``, ``p = (w + h) / 2`` — centred on the box and resized to 64×64.
+- **Search** :data:`SEARCH` = 128 px: a square of side ``s_x = s_z · SEARCH / TEMPLATE`` centred on the
+  previous box, resized to 128×128. Pixels outside the frame take the frame's mean colour.
+- **Score map**: backbone stride :data:`STRIDE` = 8, so template features are 8×8 and search features
+  16×16; depth-wise cross-correlation gives a :data:`RESPONSE` = 9×9 map. Cell (i, j) sits at search-crop
+  pixel ``(SEARCH / 2 + (j − 4)·8, SEARCH / 2 + (i − 4)·8)``: the centre cell is the crop's centre.
+- **Peak** (SiamCAR's rule): score = σ(cls)·σ(centerness), times the scale/ratio-change penalty
+  ``exp(−(max(r, 1/r)·max(s, 1/s) − 1)·PENALTY_K)`` (r: change of w/h, s: change of the context side,
+  against the previous box), blended with a cosine (Hann) window:
+  ``(1 − WINDOW_INFLUENCE)·score·penalty + WINDOW_INFLUENCE·window``; the peak is its argmax.
+
+Boxes are ``[x1, y1, x2, y2]`` unless named ``xywh``; crop pixels unless named frame pixels.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+TEMPLATE = 64
+SEARCH = 128
+STRIDE = 8
+RESPONSE = (SEARCH - TEMPLATE) // STRIDE + 1
+PENALTY_K = 0.04
+WINDOW_INFLUENCE = 0.44
+
+
+def context_side(w: float, h: float) -> float:
+    """SiamFC's template side with context, in the frame's pixels."""
+    p = (w + h) / 2
+    return math.sqrt((w + p) * (h + p))
+
+
+def crop(frame: np.ndarray, center: tuple[float, float], side: float, size: int) -> np.ndarray:
+    """The square of ``side`` frame pixels centred on ``center`` (x, y), resized to ``size``×``size``
+    (H×W×3 uint8 in, out); outside the frame, the frame's mean colour."""
+    scale = size / side
+    cx, cy = center
+    # frame pixel centre (x, y) → crop pixel ((x − cx)·scale + size/2, …), pixel centres at +0.5
+    matrix = np.array(
+        [[scale, 0.0, size / 2 - 0.5 - (cx - 0.5) * scale], [0.0, scale, size / 2 - 0.5 - (cy - 0.5) * scale]]
+    )
+    mean = tuple(float(v) for v in frame.reshape(-1, 3).mean(axis=0))
+    return cv2.warpAffine(frame, matrix, (size, size), flags=cv2.INTER_LINEAR, borderValue=mean)
+
+
+def to_frame(box: Tensor, center: Tensor, side: Tensor, size: int = SEARCH) -> Tensor:
+    """Crop-pixel boxes [..., 4] (xyxy) of ``size``-pixel crops of ``side`` [...] frame pixels centred on
+    ``center`` [..., 2] back to frame pixels (the inverse of :func:`crop`'s map, ``crop = (frame − c)·size
+    / side + size / 2``)."""
+    k = (side / size)[..., None]
+    origin = center - side[..., None] / 2
+    return box * k + torch.cat([origin, origin], dim=-1)
+
+
+def cell_centers(response: int = RESPONSE, stride: int = STRIDE, search: int = SEARCH) -> Tensor:
+    """[response, response, 2] search-crop pixel (x, y) of every score-map cell (module docs)."""
+    offsets = (torch.arange(response, dtype=torch.float32) - response // 2) * stride + search / 2
+    y, x = torch.meshgrid(offsets, offsets, indexing="ij")
+    return torch.stack([x, y], dim=-1)
+
+
+def cosine_window(response: int = RESPONSE) -> Tensor:
+    """[response, response] outer product of Hann windows (1 at the centre, 0 at the corners)."""
+    hann = torch.hann_window(response + 2, periodic=False, dtype=torch.float32)[1:-1]
+    return hann[:, None] * hann[None, :] / hann.max() ** 2
+
+
+class Peak(NamedTuple):
+    """The peak of each score map (batch B): ``box`` [B, 4] xyxy crop pixels, ``ltrb`` [B, 4] and
+    ``score`` [B] (σ(cls)·σ(cen), before penalty and window) there, ``index`` [B] (row-major cell)."""
+
+    box: Tensor
+    ltrb: Tensor
+    score: Tensor
+    index: Tensor
+
+
+def _change(ratio: Tensor) -> Tensor:
+    return torch.maximum(ratio, 1.0 / ratio)
+
+
+def pick_peak(cls: Tensor, cen: Tensor, ltrb: Tensor, previous_wh: Tensor) -> Peak:
+    """The peak (module docs) of ``cls``, ``cen`` logits [B, 1, R, R] and ``ltrb`` [B, 4, R, R] (crop pixels,
+    ≥ 0), against the previous box's size ``previous_wh`` [B, 2] in crop pixels."""
+    batch, _, r, _ = cls.shape
+    centers = cell_centers(r).to(ltrb.device).reshape(1, r * r, 2)
+    ltrb = ltrb.flatten(2).transpose(1, 2)  # [B, R², 4]
+    boxes = torch.cat([centers - ltrb[..., :2], centers + ltrb[..., 2:]], dim=-1)
+    w, h = boxes[..., 2] - boxes[..., 0], boxes[..., 3] - boxes[..., 1]
+    pw, ph = previous_wh[:, :1], previous_wh[:, 1:]
+    side = torch.sqrt((w + (w + h) / 2) * (h + (w + h) / 2))
+    previous_side = torch.sqrt((pw + (pw + ph) / 2) * (ph + (pw + ph) / 2))
+    change = _change((w / h.clamp_min(1e-6)) / (pw / ph)) * _change(side / previous_side)
+    penalty = torch.exp(-(change - 1.0) * PENALTY_K)
+    score = (torch.sigmoid(cls) * torch.sigmoid(cen)).flatten(1)
+    window = cosine_window(r).to(score.device).flatten()
+    final = (1 - WINDOW_INFLUENCE) * score * penalty + WINDOW_INFLUENCE * window
+    index = final.argmax(dim=1)
+    rows = torch.arange(batch, device=index.device)
+    return Peak(boxes[rows, index], ltrb[rows, index], score[rows, index], index)

@@ -1,0 +1,169 @@
+"""The SiamCAR-style tracking branch (the study's appendix) with the detector's Gaussian and evidential heads.
+
+Template (64×64) and search (128×128) crops (:mod:`uavfuse.tracker.geometry`) pass through one shared
+backbone of stride 8; the template's features are depth-wise cross-correlated over the search's (each
+channel with its own kernel, as SiamCAR does after its adjustment layer) into a 9×9 response. Two towers of
+two 3×3 ``Conv`` (conv, batch norm, SiLU) follow, as SiamCAR's classification and regression towers:
+
+- classification tower → ``cls`` (1 logit: target), ``cen`` (1 logit: centerness, SiamCAR puts it on
+  this tower) and, with ``evidential``, ``evidence`` (2 channels [uav, background], ReLU or softplus:
+  the evidential head sits on the classification branch);
+- regression tower → ``ltrb`` (4 distances from the cell to the box sides, ``exp`` of the output times
+  the stride, crop pixels) and, with ``gaussian``, ``log_var`` (4, log σ² of l, t, r, b in crop pixels²,
+  bounded to ±7 like the detector's).
+
+Backbones: :func:`detector_backbone` — the stream's own YOLOv5 up to P3/8 (layers 0–4: stem, P2 conv,
+C3, P3 conv, C3), shared weights copied from the trained detector. (A ResNet-50 backbone for SiamCAR's
+released checkpoints is not built yet.)
+
+The frame-level opinion and σ̂² are read at the peak of the score map (the study's rule,
+:func:`uavfuse.tracker.geometry.pick_peak`): evidence there gives (b, u); the variances of l, t, r, b give
+those of the box centre and size (x = (x1 + x2)/2 ⇒ var_x = (var_l + var_r)/4, w = l + r ⇒ var_w = var_l
++ var_r, likewise y, h), and σ̂² is the detector's convention on them
+(:func:`uavfuse.detector.sigma2_from_variances`), which a crop's scale does not change.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from uavfuse.detector import YOLOv5, sigma2_from_variances
+from uavfuse.detector.layers import Conv
+from uavfuse.detector.model import EVIDENCE_ACTIVATIONS, LOG_VAR_LIMIT
+from uavfuse.errors import ConfigError
+from uavfuse.evidential import Opinion
+from uavfuse.tracker.geometry import SEARCH, STRIDE, TEMPLATE, pick_peak
+
+P3_LAYERS = 5  # YOLOv5 layers 0..4 end at P3/8
+
+
+class TrackerOutput(NamedTuple):
+    """Score maps over the R×R response (batch B): ``cls``, ``cen`` [B, 1, R, R] logits; ``ltrb`` [B, 4, R, R]
+    crop pixels (> 0); ``log_var`` [B, 4, R, R] or None; ``evidence`` [B, 2, R, R] (≥ 0) or None."""
+
+    cls: Tensor
+    cen: Tensor
+    ltrb: Tensor
+    log_var: Tensor | None
+    evidence: Tensor | None
+
+
+class TrackedFrame(NamedTuple):
+    """The tracker's frame-level output at the peak (batch B): ``box`` [B, 4] xyxy crop pixels, ``score`` [B]
+    σ(cls)·σ(cen), ``belief`` [B, 2] and ``uncertainty`` [B] (NaN without an evidential head), ``sigma2`` [B]
+    σ̂² (NaN without a Gaussian head)."""
+
+    box: Tensor
+    score: Tensor
+    belief: Tensor
+    uncertainty: Tensor
+    sigma2: Tensor
+
+
+def detector_backbone(detector: YOLOv5) -> nn.Sequential:
+    """A copy of ``detector``'s layers up to P3/8 (module docs), to be frozen or fine-tuned."""
+    if not isinstance(detector, YOLOv5):
+        raise ConfigError(f"the detector backbone needs a YOLOv5, got {type(detector).__name__}")
+    return nn.Sequential(*copy.deepcopy(list(detector.model[:P3_LAYERS])))
+
+
+def depthwise_xcorr(search: Tensor, template: Tensor) -> Tensor:
+    """Each channel of ``search`` [B, C, Hs, Ws] correlated with the same channel of ``template``
+    [B, C, Ht, Wt] → [B, C, Hs − Ht + 1, Ws − Wt + 1]."""
+    b, c, h, w = search.shape
+    kernel = template.reshape(b * c, 1, *template.shape[2:])
+    out = nn.functional.conv2d(search.reshape(1, b * c, h, w), kernel, groups=b * c)
+    return out.reshape(b, c, *out.shape[2:])
+
+
+def _tower(channels: int) -> nn.Sequential:
+    return nn.Sequential(Conv(channels, channels, 3), Conv(channels, channels, 3))
+
+
+class SiamTracker(nn.Module):
+    """The tracker (module docs) on ``backbone`` (stride 8; ``[B, 3, H, W]`` → ``[B, C, H/8, W/8]``)."""
+
+    def __init__(
+        self,
+        backbone: nn.Module,
+        *,
+        gaussian: bool = False,
+        evidential: bool = False,
+        evidence_activation: str = "relu",
+    ) -> None:
+        super().__init__()
+        if evidence_activation not in EVIDENCE_ACTIVATIONS:
+            raise ConfigError(
+                f"evidence_activation must be one of {EVIDENCE_ACTIVATIONS}, got {evidence_activation!r}"
+            )
+        self.backbone = backbone
+        with torch.no_grad():
+            probe = backbone(torch.zeros(1, 3, TEMPLATE, TEMPLATE))
+        if probe.shape[-1] * STRIDE != TEMPLATE:
+            raise ConfigError(
+                f"the tracker's backbone must have stride {STRIDE}, got {TEMPLATE // probe.shape[-1]}"
+            )
+        channels = int(probe.shape[1])
+        self.cls_tower, self.box_tower = _tower(channels), _tower(channels)
+        self.cls = nn.Conv2d(channels, 1, 3, padding=1)
+        self.cen = nn.Conv2d(channels, 1, 3, padding=1)
+        self.ltrb = nn.Conv2d(channels, 4, 3, padding=1)
+        self.var = nn.Conv2d(channels, 4, 3, padding=1) if gaussian else None
+        self.evi = nn.Conv2d(channels, 2, 3, padding=1) if evidential else None
+        self.evidence_activation = evidence_activation
+        for head in (self.var, self.evi):  # new heads start near zero: log σ² ≈ 0, evidence ≈ 0
+            if head is not None:
+                nn.init.normal_(head.weight, std=1e-3)
+                nn.init.zeros_(head.bias)
+
+    def forward(self, template: Tensor, search: Tensor) -> TrackerOutput:
+        """``template`` [B, 3, 64, 64] and ``search`` [B, 3, 128, 128], normalised as the detector's input."""
+        if template.shape[-2:] != (TEMPLATE, TEMPLATE) or search.shape[-2:] != (SEARCH, SEARCH):
+            raise ValueError(
+                f"expected template [B, 3, {TEMPLATE}, {TEMPLATE}] and search [B, 3, {SEARCH}, {SEARCH}], "
+                f"got {tuple(template.shape)} and {tuple(search.shape)}"
+            )
+        features = depthwise_xcorr(self.backbone(search), self.backbone(template))
+        cls_features, box_features = self.cls_tower(features), self.box_tower(features)
+        log_var = None
+        if self.var is not None:
+            log_var = LOG_VAR_LIMIT * torch.tanh(self.var(box_features).float() / LOG_VAR_LIMIT)
+        evidence = None
+        if self.evi is not None:
+            act = torch.relu if self.evidence_activation == "relu" else nn.functional.softplus
+            evidence = act(self.evi(cls_features))
+        ltrb = torch.exp(self.ltrb(box_features).clamp(max=10.0)) * STRIDE
+        return TrackerOutput(self.cls(cls_features), self.cen(cls_features), ltrb, log_var, evidence)
+
+
+def read_peak(out: TrackerOutput, previous_wh: Tensor) -> TrackedFrame:
+    """The frame-level output (module docs) at the peak of ``out`` against the previous box's size
+    ``previous_wh`` [B, 2] (crop pixels)."""
+    peak = pick_peak(out.cls, out.cen, out.ltrb, previous_wh)
+    rows = torch.arange(len(peak.index), device=peak.index.device)
+    nan = torch.full_like(peak.score, float("nan"))
+    belief, uncertainty, sigma2 = torch.stack([nan, nan], dim=-1), nan, nan
+    if out.evidence is not None:
+        opinion = Opinion.from_evidence(out.evidence.flatten(2).transpose(1, 2)[rows, peak.index].float())
+        belief, uncertainty = opinion.belief, opinion.uncertainty
+    if out.log_var is not None:
+        var_l, var_t, var_r, var_b = out.log_var.exp().flatten(2).transpose(1, 2)[rows, peak.index].unbind(-1)
+        var_xywh = torch.stack(
+            [(var_l + var_r) / 4, (var_t + var_b) / 4, var_l + var_r, var_t + var_b], dim=-1
+        )
+        box = peak.box
+        box_xywh = torch.stack(
+            [
+                (box[:, 0] + box[:, 2]) / 2,
+                (box[:, 1] + box[:, 3]) / 2,
+                box[:, 2] - box[:, 0],
+                box[:, 3] - box[:, 1],
+            ],
+            dim=-1,
+        )
+        sigma2 = sigma2_from_variances(var_xywh, box_xywh)
+    return TrackedFrame(peak.box, peak.score, belief, uncertainty, sigma2)
