@@ -20,6 +20,7 @@ from uavfuse.tracker.geometry import (
     to_frame,
 )
 from uavfuse.tracker.model import SiamTracker, TrackerOutput, depthwise_xcorr, detector_backbone, read_peak
+from uavfuse.tracker.runtime import SIZE_LR, StreamTracker
 
 
 def tracker(**heads):
@@ -42,7 +43,7 @@ def test_shapes_of_every_head_on_the_detector_backbone():
     )
     plain = tracker()(torch.rand(1, 3, TEMPLATE, TEMPLATE), torch.rand(1, 3, SEARCH, SEARCH))
     assert plain.log_var is None and plain.evidence is None
-    with pytest.raises(ValueError, match="expected template"):
+    with pytest.raises(ValueError, match="expected a template"):
         tracker()(torch.rand(1, 3, 32, 32), torch.rand(1, 3, SEARCH, SEARCH))
 
 
@@ -157,3 +158,46 @@ def test_a_crop_maps_a_box_where_to_frame_brings_it_back():
     assert tuple(crop(frame, (5.0, 5.0), 60.0, 32)[0, 0]) == tuple(
         round(v) for v in frame.reshape(-1, 3).mean(0)
     )  # outside: mean colour
+
+
+class _PeakAt(torch.nn.Module):
+    """A stand-in network whose score map always peaks at a fixed cell with a fixed ltrb."""
+
+    def __init__(self, row, col, ltrb):
+        super().__init__()
+        self.backbone = torch.nn.Conv2d(3, 1, STRIDE, STRIDE)
+        self.row, self.col, self.ltrb = row, col, ltrb
+
+    def track(self, template_features, search):
+        cls = torch.full((1, 1, RESPONSE, RESPONSE), -20.0)
+        cls[0, 0, self.row, self.col] = 20.0
+        maps = torch.full((1, 4, RESPONSE, RESPONSE), 8.0)
+        maps[0, :, self.row, self.col] = torch.tensor(self.ltrb)
+        evidence = torch.zeros(1, 2, RESPONSE, RESPONSE)
+        evidence[0, 0] = 18.0
+        return TrackerOutput(
+            cls, torch.full_like(cls, 20.0), maps, torch.zeros(1, 4, RESPONSE, RESPONSE), evidence
+        )
+
+
+def test_the_runtime_follows_the_peak_into_frame_pixels():
+    net = _PeakAt(4, 6, [10.0, 5.0, 10.0, 5.0])  # 2 cells right of the centre, a 20×10 crop-pixel box
+    tracker = StreamTracker(net, torch.device("cpu"))
+    frame = np.zeros((200, 300, 3), dtype=np.uint8)
+    tracker.start(frame, np.array([100.0, 50.0, 20.0, 10.0]))  # centre (110, 55), context side √(35·25)
+    side = context_side(20, 10) * SEARCH / TEMPLATE
+    scale = side / SEARCH
+    out = tracker.step(frame)
+    assert (
+        out.score == pytest.approx(1.0)
+        and out.belief == pytest.approx((0.9, 0.0))
+        and out.u == pytest.approx(0.1)
+    )
+    centre_x = 110 + 2 * STRIDE * scale  # two cells right of the crop centre, in frame pixels
+    np.testing.assert_allclose(tracker.center, [centre_x, 55.0], atol=1e-4)
+    expected_w, expected_h = ((1 - SIZE_LR) * v + SIZE_LR * v * scale for v in (20, 10))
+    np.testing.assert_allclose(
+        out.box, [centre_x - expected_w / 2, 55 - expected_h / 2, expected_w, expected_h], atol=1e-4
+    )
+    with pytest.raises(RuntimeError, match="before start"):
+        StreamTracker(net, torch.device("cpu")).step(frame)

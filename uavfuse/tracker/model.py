@@ -122,12 +122,18 @@ class SiamTracker(nn.Module):
 
     def forward(self, template: Tensor, search: Tensor) -> TrackerOutput:
         """``template`` [B, 3, 64, 64] and ``search`` [B, 3, 128, 128], normalised as the detector's input."""
-        if template.shape[-2:] != (TEMPLATE, TEMPLATE) or search.shape[-2:] != (SEARCH, SEARCH):
+        if template.shape[-2:] != (TEMPLATE, TEMPLATE):
             raise ValueError(
-                f"expected template [B, 3, {TEMPLATE}, {TEMPLATE}] and search [B, 3, {SEARCH}, {SEARCH}], "
-                f"got {tuple(template.shape)} and {tuple(search.shape)}"
+                f"expected a template [B, 3, {TEMPLATE}, {TEMPLATE}], got {tuple(template.shape)}"
             )
-        features = depthwise_xcorr(self.backbone(search), self.backbone(template))
+        return self.track(self.backbone(template), search)
+
+    def track(self, template_features: Tensor, search: Tensor) -> TrackerOutput:
+        """The score maps of ``search`` [B, 3, 128, 128] against template features computed once
+        (``self.backbone(template)``, [B, C, 8, 8]), as a tracker does from frame to frame."""
+        if search.shape[-2:] != (SEARCH, SEARCH):
+            raise ValueError(f"expected a search crop [B, 3, {SEARCH}, {SEARCH}], got {tuple(search.shape)}")
+        features = depthwise_xcorr(self.backbone(search), template_features)
         cls_features, box_features = self.cls_tower(features), self.box_tower(features)
         log_var = None
         if self.var is not None:
