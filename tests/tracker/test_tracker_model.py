@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from uavfuse.detector import YOLOv5
+from uavfuse.errors import ConfigError
 from uavfuse.tracker.geometry import (
     RESPONSE,
     SEARCH,
@@ -166,6 +167,7 @@ class _PeakAt(torch.nn.Module):
     def __init__(self, row, col, ltrb):
         super().__init__()
         self.backbone = torch.nn.Conv2d(3, 1, STRIDE, STRIDE)
+        self.verifier = lambda reference, candidate: torch.tensor([[0.0, 18.0]])  # "not the target"
         self.row, self.col, self.ltrb = row, col, ltrb
 
     def track(self, template_features, search):
@@ -201,3 +203,30 @@ def test_the_runtime_follows_the_peak_into_frame_pixels():
     )
     with pytest.raises(RuntimeError, match="before start"):
         StreamTracker(net, torch.device("cpu")).step(frame)
+    # the verification head's opinion replaces the peak's; the box is the same
+    verified = StreamTracker(net, torch.device("cpu"), verification="verify")
+    verified.start(frame, np.array([100.0, 50.0, 20.0, 10.0]))
+    checked = verified.step(frame)
+    assert checked.belief == pytest.approx((0.0, 0.9)) and checked.u == pytest.approx(0.1)
+    np.testing.assert_allclose(checked.box, out.box)
+    with pytest.raises(ConfigError, match="needs a tracker with the verification head"):
+        StreamTracker(
+            SiamTracker(torch.nn.Conv2d(3, 4, STRIDE, STRIDE)), torch.device("cpu"), verification="verify"
+        )
+
+
+def test_box_crops_sample_the_context_square_and_drift_moves_boxes_away():
+    from uavfuse.tracker.verify import DRIFT, VERIFY, box_crops, drifted_boxes
+
+    image = torch.zeros(1, 3, 100, 100)
+    image[:, :, 40:60, 30:50] = 1.0  # a 20×20 square at x 30–50, y 40–60
+    patch = box_crops(image, torch.tensor([[30.0, 40.0, 50.0, 60.0]]))
+    assert patch.shape == (1, 3, VERIFY, VERIFY)
+    # context side 40 px: the square fills the middle half of the crop
+    assert patch[0, 0, 10:22, 10:22].min() > 0.9 and patch[0, 0, :6].max() < 0.1
+    boxes = torch.tensor([[30.0, 40.0, 50.0, 60.0], [0.0, 0.0, 10.0, 40.0]])
+    moved = drifted_boxes(boxes, torch.Generator().manual_seed(0))
+    centre = lambda b: (b[:, :2] + b[:, 2:]) / 2  # noqa: E731
+    distance = (centre(moved) - centre(boxes)).norm(dim=1)
+    torch.testing.assert_close(distance, DRIFT * torch.tensor([20.0, 20.0]))
+    torch.testing.assert_close(moved[:, 2:] - moved[:, :2], boxes[:, 2:] - boxes[:, :2])

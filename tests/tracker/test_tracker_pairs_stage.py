@@ -13,10 +13,11 @@ from uavfuse.data.stream import normalise_images
 from uavfuse.detector import YOLOv5
 from uavfuse.errors import ConfigError
 from uavfuse.stages.tracker import TrackerStage, TrackerStageConfig
-from uavfuse.tracker.geometry import SEARCH, TEMPLATE
+from uavfuse.tracker.geometry import SEARCH, STRIDE, TEMPLATE
 from uavfuse.tracker.loss import siamcar_loss, tracker_targets
 from uavfuse.tracker.model import SiamTracker, detector_backbone
 from uavfuse.tracker.pairs import TrackingPairs
+from uavfuse.tracker.verify import VERIFY, VerificationHead, box_crops, drifted_boxes
 
 
 @pytest.fixture(scope="module")
@@ -102,5 +103,31 @@ def test_the_uncertainty_phases_train_only_their_head(pairs, phase):
 def test_a_phase_needs_its_head_and_a_known_name():
     with pytest.raises(ConfigError, match="needs a tracker with the gaussian head"):
         TrackerStage(_tracker(), TrackerStageConfig(phase="gaussian"))
+    with pytest.raises(ConfigError, match="needs a tracker with the verify head"):
+        TrackerStage(_tracker(), TrackerStageConfig(phase="verify"))
     with pytest.raises(ConfigError, match="phase must be one of"):
-        TrackerStageConfig(phase="verify")
+        TrackerStageConfig(phase="drift")
+
+
+def test_the_verify_phase_learns_to_tell_the_target_from_a_drifted_box(pairs):
+    torch.manual_seed(0)  # a plain stride-8 conv: a random YOLOv5's features fade to constants by P3
+    backbone = torch.nn.Sequential(torch.nn.Conv2d(3, 16, STRIDE, STRIDE), torch.nn.SiLU())
+    tracker = SiamTracker(backbone, verification=True)
+    _fit(
+        TrackerStage(tracker, TrackerStageConfig(phase="verify", optimizer="adam", max_steps=60, lr=0.01)),
+        pairs,
+        60,
+    )
+    template, search, box = (
+        normalise_images(t) if t.dtype == torch.uint8 else t
+        for t in next(iter(DataLoader(pairs, batch_size=32)))
+    )
+    with torch.no_grad():
+        reference = VerificationHead.embed(
+            backbone, torch.nn.functional.interpolate(template, size=VERIFY, mode="bilinear")
+        )
+        on_target = tracker.verifier(reference, VerificationHead.embed(backbone, box_crops(search, box)))
+        drifted = box_crops(search, drifted_boxes(box, torch.Generator().manual_seed(5)))
+        off_target = tracker.verifier(reference, VerificationHead.embed(backbone, drifted))
+    assert (on_target[:, 0] > on_target[:, 1]).float().mean() > 0.8  # uav evidence on the target
+    assert (off_target[:, 1] > off_target[:, 0]).float().mean() > 0.8  # background evidence off it

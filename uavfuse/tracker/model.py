@@ -12,6 +12,9 @@ two 3×3 ``Conv`` (conv, batch norm, SiLU) follow, as SiamCAR's classification a
   the stride, crop pixels) and, with ``gaussian``, ``log_var`` (4, log σ² of l, t, r, b in crop pixels²,
   bounded to ±7 like the detector's).
 
+With ``verification`` the tracker also carries a :class:`~uavfuse.tracker.verify.VerificationHead` (an
+opinion from the tracked box's contents against the template's, :mod:`uavfuse.tracker.verify`).
+
 Backbones: :func:`detector_backbone` — the stream's own YOLOv5 up to P3/8 (layers 0–4: stem, P2 conv,
 C3, P3 conv, C3), shared weights copied from the trained detector. (A ResNet-50 backbone for SiamCAR's
 released checkpoints is not built yet.)
@@ -37,6 +40,7 @@ from uavfuse.detector.model import EVIDENCE_ACTIVATIONS, LOG_VAR_LIMIT
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import Opinion
 from uavfuse.tracker.geometry import SEARCH, STRIDE, TEMPLATE, pick_peak
+from uavfuse.tracker.verify import VerificationHead
 
 P3_LAYERS = 5  # YOLOv5 layers 0..4 end at P3/8
 
@@ -93,6 +97,7 @@ class SiamTracker(nn.Module):
         *,
         gaussian: bool = False,
         evidential: bool = False,
+        verification: bool = False,
         evidence_activation: str = "relu",
     ) -> None:
         super().__init__()
@@ -114,6 +119,7 @@ class SiamTracker(nn.Module):
         self.ltrb = nn.Conv2d(channels, 4, 3, padding=1)
         self.var = nn.Conv2d(channels, 4, 3, padding=1) if gaussian else None
         self.evi = nn.Conv2d(channels, 2, 3, padding=1) if evidential else None
+        self.verifier = VerificationHead(channels, evidence_activation) if verification else None
         self.evidence_activation = evidence_activation
         for head in (self.var, self.evi):  # new heads start near zero: log σ² ≈ 0, evidence ≈ 0
             if head is not None:

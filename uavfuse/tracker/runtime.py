@@ -8,6 +8,10 @@ against the current size in crop pixels), maps its box back to frame pixels and 
 does: the centre to the peak box's centre, the size toward the peak box's by ``lr = SIZE_LR · score``
 (SiamCAR's size learning rate; the score is σ(cls)·σ(cen) at the peak). Frames are H×W×3 uint8 RGB and are
 normalised as the detector's input.
+
+The opinion: ``verification="peak"`` (the study's) reads the evidence at the peak; ``"verify"`` replaces it
+with the verification head's (:mod:`uavfuse.tracker.verify`): the new box's context crop in this frame,
+embedded and compared with the template's embedding (the template image at 32 px, taken at the start).
 """
 
 from __future__ import annotations
@@ -16,12 +20,17 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
+from torch import nn
 
 from uavfuse.data.stream import normalise_images, to_image_tensor
+from uavfuse.errors import ConfigError
+from uavfuse.evidential import Opinion
 from uavfuse.tracker.geometry import SEARCH, TEMPLATE, context_side, crop, to_frame
 from uavfuse.tracker.model import SiamTracker, read_peak
+from uavfuse.tracker.verify import VERIFY, VerificationHead
 
 SIZE_LR = 0.33
+VERIFICATIONS = ("peak", "verify")
 
 
 class TrackedBox(NamedTuple):
@@ -38,10 +47,16 @@ class TrackedBox(NamedTuple):
 class StreamTracker:
     """One stream's tracker on ``device`` (module docs); :meth:`start` before the first :meth:`step`."""
 
-    def __init__(self, net: SiamTracker, device: torch.device) -> None:
+    def __init__(self, net: SiamTracker, device: torch.device, verification: str = "peak") -> None:
+        if verification not in VERIFICATIONS:
+            raise ConfigError(f"verification must be one of {VERIFICATIONS}, got {verification!r}")
+        if verification == "verify" and net.verifier is None:
+            raise ConfigError("verification=verify needs a tracker with the verification head")
         self.net = net.to(device).eval()
         self.device = device
+        self.verification = verification
         self.template_features: torch.Tensor | None = None
+        self.reference: torch.Tensor | None = None
         self.center = np.zeros(2)
         self.size = np.ones(2)
 
@@ -53,8 +68,11 @@ class StreamTracker:
         """Take the template from ``frame`` around ``box_xywh`` (top-left ``[x, y, w, h]``, frame pixels)."""
         x, y, w, h = (float(v) for v in box_xywh)
         self.center, self.size = np.array([x + w / 2, y + h / 2]), np.array([max(w, 1.0), max(h, 1.0)])
-        template = crop(frame, tuple(self.center), context_side(*self.size), TEMPLATE)
-        self.template_features = self.net.backbone(self._tensor(template))
+        template = self._tensor(crop(frame, tuple(self.center), context_side(*self.size), TEMPLATE))
+        self.template_features = self.net.backbone(template)
+        if self.verification == "verify":
+            small = nn.functional.interpolate(template, size=VERIFY, mode="bilinear")
+            self.reference = VerificationHead.embed(self.net.backbone, small)
 
     @torch.inference_mode()
     def step(self, frame: np.ndarray) -> TrackedBox:
@@ -75,5 +93,10 @@ class StreamTracker:
         height, width = frame.shape[:2]
         self.center = np.clip(self.center, 0, [width, height])
         xywh = np.array([*(self.center - self.size / 2), *self.size])
-        belief = (float(out.belief[0, 0]), float(out.belief[0, 1]))
-        return TrackedBox(xywh, score, belief, float(out.uncertainty[0]), float(out.sigma2[0]))
+        belief, u = out.belief[0], out.uncertainty[0]
+        if self.verification == "verify":
+            candidate = self._tensor(crop(frame, tuple(self.center), context_side(*self.size), VERIFY))
+            evidence = self.net.verifier(self.reference, VerificationHead.embed(self.net.backbone, candidate))
+            opinion = Opinion.from_evidence(evidence[0].float())
+            belief, u = opinion.belief, opinion.uncertainty
+        return TrackedBox(xywh, score, (float(belief[0]), float(belief[1])), float(u), float(out.sigma2[0]))
