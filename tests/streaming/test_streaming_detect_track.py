@@ -1,0 +1,96 @@
+"""Detect-track on scripted detections and trackers: which branch decides, what is reported, which trackers
+start, and that the fusion is the evaluation's."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from uavfuse.fusion.methods import StreamOutputs, decide
+from uavfuse.fusion.switching import DETECT, TRACK, Thresholds
+from uavfuse.streaming.detect_track import DetectTrack, tracked_outputs
+from uavfuse.tracker.runtime import TrackedBox
+
+THRESHOLDS = Thresholds(cls_det=0.3, loc_det=0.5, cls_trk=0.5, loc_trk=0.8)
+FRAME = np.zeros((8, 8, 3), dtype=np.uint8)
+
+
+def detection(box=None, b_uav=0.0, u=1.0, sigma2=math.inf):
+    found = box is not None
+    return StreamOutputs(
+        torch.tensor([found]),
+        torch.tensor([box if found else [math.nan] * 4], dtype=torch.float64),
+        torch.tensor([0.9 if found else math.nan], dtype=torch.float64),
+        torch.tensor([[b_uav, 1.0 - b_uav - u]], dtype=torch.float64),
+        torch.tensor([u], dtype=torch.float64),
+        torch.tensor([sigma2], dtype=torch.float64),
+    )
+
+
+NONE = detection()
+
+
+class ScriptedTracker:
+    def __init__(self, outputs):
+        self.outputs, self.starts, self.steps = list(outputs), [], 0
+
+    def start(self, frame, box):
+        self.starts.append(np.asarray(box).tolist())
+
+    def step(self, frame):
+        self.steps += 1
+        return self.outputs.pop(0)
+
+
+def test_detect_track_switches_reports_and_starts_the_right_trackers():
+    confident = TrackedBox(np.array([2.0, 2.0, 3.0, 3.0]), 0.9, (0.9, 0.0), 0.1, 0.2)
+    tighter = TrackedBox(np.array([1.0, 1.0, 2.0, 2.0]), 0.9, (0.9, 0.0), 0.1, 0.1)
+    lost = TrackedBox(np.array([5.0, 5.0, 3.0, 3.0]), 0.2, (0.1, 0.1), 0.8, 0.9)
+    trackers = {
+        "visible": ScriptedTracker([confident, lost]),
+        "infrared": ScriptedTracker([tighter, lost, confident]),
+    }
+    run = DetectTrack("dbf", THRESHOLDS, trackers)
+    both = {
+        "visible": detection([1.0, 1.0, 4.0, 4.0], 0.9, 0.1, 0.2),
+        "infrared": detection([3.0, 3.0, 2.0, 2.0], 0.9, 0.1, 0.3),
+    }
+    first = run.step(both, {"visible": FRAME, "infrared": FRAME})
+    assert (first.state, first.reported, first.source) == (DETECT, True, "visible")  # lower σ̂² (DMS)
+    assert first.box.tolist() == [1.0, 1.0, 4.0, 4.0]
+    assert trackers["visible"].starts == [[1.0, 1.0, 4.0, 4.0]] and trackers["infrared"].starts == [
+        [3.0, 3.0, 2.0, 2.0]
+    ]
+    frames = {"visible": FRAME, "infrared": FRAME}
+    second = run.step({"visible": NONE, "infrared": NONE}, frames)  # tracking carries over a missed detection
+    assert (second.state, second.reported, second.source) == (TRACK, True, "infrared")
+    assert second.box.tolist() == [1.0, 1.0, 2.0, 2.0]
+    third = run.step({"visible": NONE, "infrared": NONE}, frames)  # both trackers lost, nothing detected
+    assert (third.state, third.reported, third.source) == (DETECT, False, None)
+    ir_only = {"visible": NONE, "infrared": detection([4.0, 4.0, 2.0, 2.0], 0.95, 0.05, 0.2)}
+    fourth = run.step(ir_only, frames)  # DBF of a vacuous and a confident opinion passes: restart IR only
+    assert (fourth.state, fourth.reported, fourth.source) == (DETECT, True, "infrared")
+    assert len(trackers["infrared"].starts) == 2 and len(trackers["visible"].starts) == 1
+    fifth = run.step({"visible": NONE, "infrared": NONE}, frames)
+    assert trackers["visible"].steps == 2 and trackers["infrared"].steps == 3  # the visible tracker was idle
+    assert (fifth.state, fifth.source) == (TRACK, "infrared")
+
+
+def test_the_fused_opinions_are_the_evaluations():
+    dets = {
+        "visible": detection([1.0, 1.0, 4.0, 4.0], 0.6, 0.3, 0.2),
+        "infrared": detection([3.0, 3.0, 2.0, 2.0], 0.2, 0.7, 0.3),
+    }
+    outcome = DetectTrack("dbf", THRESHOLDS, {m: ScriptedTracker([]) for m in dets}, lam=0.5).step(
+        dets, {m: FRAME for m in dets}
+    )
+    expected = decide("dbf", dets, lam=0.5)
+    assert outcome.b_uav == float(expected.belief[0, 0]) and outcome.u == float(expected.uncertainty[0])
+    assert tracked_outputs(None).sigma2.item() == math.inf and not tracked_outputs(None).detected.item()
+    single = DetectTrack("ir", THRESHOLDS, {"infrared": ScriptedTracker([])})
+    assert single.step({"infrared": NONE}, {"infrared": FRAME}).reported is False
+    with pytest.raises(Exception, match="needs the streams"):
+        DetectTrack("dbf", THRESHOLDS, {"infrared": ScriptedTracker([])}).step(
+            {"infrared": NONE}, {"infrared": FRAME}
+        )

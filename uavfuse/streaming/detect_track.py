@@ -1,0 +1,138 @@
+"""Detect-track on one sequence, frame by frame: the detectors' and the trackers' opinions, fused, switched.
+
+One :class:`DetectTrack` per sequence and method. Each frame brings every stream's detection (its record
+columns' outputs, :class:`~uavfuse.fusion.methods.StreamOutputs` of one frame) and its image; the method
+fuses the detections with the evaluation's code (:func:`~uavfuse.fusion.methods.decide`: operator, DMS, the
+gate signal), and, in TRACK, the trackers' outputs the same way (a tracker always reports a box; its
+``objectness`` is the peak's score, for the objectness encoding). The state machine
+(:class:`~uavfuse.fusion.switching.Switcher`) decides from the two fused signals (the gate signal as u_fused,
+σ̂² of the DMS box as σ̂²_best):
+
+- a frame decided by a passing tracking reports the trackers' DMS box;
+- otherwise the detection decides it; when it passes, it reports the detection's DMS box and starts (or
+  restarts) the tracker of every stream that detected, from that stream's own box in this frame (a
+  stream that did not detect has no tracker until the next start, and counts as not detecting in TRACK).
+
+Trackers are anything with ``start(frame, box_xywh)`` and ``step(frame) -> TrackedBox``
+(:class:`uavfuse.tracker.runtime.StreamTracker`), one per stream the method reads.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import NamedTuple, Protocol
+
+import numpy as np
+import torch
+
+from uavfuse.fusion.methods import Decisions, GateFn, StreamOutputs, decide, method_modalities
+from uavfuse.fusion.switching import DETECT, TRACK, Signal, Switcher, Thresholds
+from uavfuse.tracker.runtime import TrackedBox
+
+
+class Tracker(Protocol):
+    def start(self, frame: np.ndarray, box_xywh: np.ndarray) -> None: ...
+
+    def step(self, frame: np.ndarray) -> TrackedBox: ...
+
+
+class FrameOutcome(NamedTuple):
+    """One frame decided: ``state`` (DETECT or TRACK: the branch that decided it), ``reported``, the fused
+    ``b_uav``, ``b_bg``, ``u`` and ``sigma2`` of that branch, its DMS ``source`` (a modality, or None) and
+    ``box`` (``[x, y, w, h]`` in the source's pixels; NaN when none)."""
+
+    state: str
+    reported: bool
+    b_uav: float
+    b_bg: float
+    u: float
+    sigma2: float
+    source: str | None
+    box: np.ndarray
+
+
+def tracked_outputs(tracked: TrackedBox | None) -> StreamOutputs:
+    """A tracker's output on one frame as fusion inputs (no tracker: the no-detection outputs)."""
+    if tracked is None:
+        nan = torch.full((1,), math.nan, dtype=torch.float64)
+        return StreamOutputs(
+            torch.zeros(1, dtype=torch.bool),
+            torch.full((1, 4), math.nan, dtype=torch.float64),
+            nan,
+            torch.zeros(1, 2, dtype=torch.float64),
+            torch.ones(1, dtype=torch.float64),
+            torch.full((1,), math.inf, dtype=torch.float64),
+        )
+    return StreamOutputs(
+        torch.ones(1, dtype=torch.bool),
+        torch.as_tensor(np.asarray(tracked.box, dtype=np.float64)[None]),
+        torch.tensor([tracked.score], dtype=torch.float64),
+        torch.tensor([tracked.belief], dtype=torch.float64),
+        torch.tensor([tracked.u], dtype=torch.float64),
+        torch.tensor([tracked.sigma2], dtype=torch.float64),
+    )
+
+
+def _signal(decisions: Decisions) -> Signal:
+    says = bool(decisions.belief[0, 0] > decisions.belief[0, 1]) and int(decisions.source[0]) >= 0
+    return Signal(says, float(decisions.gate_signal[0]), float(decisions.sigma2[0]))
+
+
+def _outcome(state: str, reported: bool, decisions: Decisions) -> FrameOutcome:
+    source = int(decisions.source[0])
+    return FrameOutcome(
+        state,
+        reported,
+        float(decisions.belief[0, 0]),
+        float(decisions.belief[0, 1]),
+        float(decisions.uncertainty[0]),
+        float(decisions.sigma2[0]),
+        decisions.modalities[source] if source >= 0 else None,
+        decisions.box[0].numpy().astype(np.float64),
+    )
+
+
+class DetectTrack:
+    """Detect-track of ``method`` on one sequence (module docs); ``trackers`` maps each stream the method
+    reads to its tracker."""
+
+    def __init__(
+        self,
+        method: str,
+        thresholds: Thresholds,
+        trackers: Mapping[str, Tracker],
+        *,
+        lam: float = 1.0,
+        encoding: str = "vacuous",
+        gate: GateFn | None = None,
+    ) -> None:
+        self.method, self.lam, self.encoding, self.gate = method, lam, encoding, gate
+        self.modalities = method_modalities(method, tuple(trackers))
+        self.trackers = trackers
+        self.switch = Switcher(thresholds)
+        self.started: set[str] = set()
+
+    def _decide(self, streams: Mapping[str, StreamOutputs]) -> Decisions:
+        return decide(self.method, streams, lam=self.lam, encoding=self.encoding, gate=self.gate)
+
+    def step(self, detections: Mapping[str, StreamOutputs], frames: Mapping[str, np.ndarray]) -> FrameOutcome:
+        """Decide one frame from each stream's detection (one frame) and image."""
+        detected = self._decide(detections)
+        tracked = None
+        if self.switch.state == TRACK:
+            outputs = {
+                m: tracked_outputs(self.trackers[m].step(frames[m]) if m in self.started else None)
+                for m in self.modalities
+            }
+            tracked = self._decide(outputs)
+        step = self.switch.step(_signal(detected), None if tracked is None else _signal(tracked))
+        if step.state == TRACK:
+            return _outcome(TRACK, True, tracked)
+        if (
+            step.next_state == TRACK
+        ):  # a passing detection (re)starts the trackers of the streams that detected
+            self.started = {m for m in self.modalities if bool(detections[m].detected[0])}
+            for m in self.started:
+                self.trackers[m].start(frames[m], detections[m].box[0].numpy())
+        return _outcome(DETECT, step.reported, detected)
