@@ -8,6 +8,7 @@ defaults:
   - train: paper
   - trainer: cpu
   - synth@dataset.synth: default
+  - synth@detect_track.reappearance: reappearance
   - degrade: null
   - _self_
   - experiment: default

@@ -6,6 +6,7 @@ defaults:
   - override /train: smoke
   - override /trainer: cpu
   - override /synth@dataset.synth: tiny
+  - override /synth@detect_track.reappearance: tiny
 
 study: smoke
 seeds: [0, 1]
@@ -24,6 +25,15 @@ bench:
   batch_size: 2
   warmup: 1
   repeats: 2
+detect_track:              # `task=detect_track` on the smoke study: every stage and path, a few steps each
+  reappearance:            # the tiny cameras with one long occlusion per sequence
+    name: reappearance_tiny
+    n_frames: [20, 20]
+    presence: {visible: 0.6, infrared: 0.6, shared: 1.0, oc_share: 1.0, ov_share: 0.0}
+  siamcar: {max_steps: 4, batch_size: 4}
+  gaussian: {max_steps: 2, batch_size: 4}
+  evidential: {max_steps: 2, batch_size: 4}
+  verify: {max_steps: 2, batch_size: 4}
 
 # `uavfuse -m experiment=smoke` (and `make sweep EXP=smoke`): 2 seeds x 2 methods x 2 λ jobs.
 hydra:

@@ -358,3 +358,27 @@ def test_detect_runs_one_stream_from_weight_files_and_refuses_bad_input(main_job
     assert exit_info.value.code == 1
     assert "missing.mp4: video file does not exist" in capsys.readouterr().err
     assert not (tmp_path / "no").exists()
+
+
+def test_the_detect_track_study_trains_trackers_once_and_writes_its_report(main_job, capsys):
+    trained = set(artifact_dirs(main_job))
+    uavfuse("run", "experiment=smoke", "task=detect_track")
+    built = set(artifact_dirs(main_job))
+    stages = {
+        p.parent.name for p in (main_job / "artifacts").glob("*/*") if p.name not in trained and p.is_dir()
+    }
+    assert stages == {"records", *(f"tracker_{s}" for s in ("siamcar", "gaussian", "evidential", "verify"))}
+    out = main_job / "reports" / "detect_track"
+    tidy = pd.read_csv(out / "tables" / "detect_track.csv")
+    assert list(tidy.columns) == ["configuration", "data", "method", "split", "metric", "mean", "std", "n"]
+    assert set(tidy.configuration) == {"detect", "detect_track_peak", "detect_track_verify"}
+    assert set(tidy.data) == {"default", "reappearance"} and set(tidy.method) == {"ir", "rgb", "dbf"}
+    assert set(tidy.metric) == {"acc", "miou", "track_share", "switches_per_100"} and set(tidy.n) == {2}
+    for ext in ("md", "tex"):
+        assert (out / "tables" / f"detect_track.{ext}").is_file()
+    assert len(list((out / "figures").glob("signals_*.png"))) == 6
+    assert "## Which explanation the numbers support" in (out / "findings.md").read_text()
+    assert len(runs(main_job, "smoke", "detect_track")) == 1
+    capsys.readouterr()
+    uavfuse("run", "experiment=smoke", "task=detect_track")  # a rerun trains nothing
+    assert "tracker siamcar  starts" not in capsys.readouterr().out and set(artifact_dirs(main_job)) == built

@@ -50,7 +50,7 @@ COMMANDS: tuple[Command, ...] = (
         "config",
         "run",
         "the main job: train, record, fuse, evaluate, benchmark, report (experiment=default|smoke|paper);"
-        " experiment=robustness: the trained study under corruptions",
+        " experiment=robustness: the trained study under corruptions; experiment=detect_track: detect-track",
     ),
     Command(
         ("train",),
@@ -125,12 +125,13 @@ def synth(cfg: DictConfig) -> None:
     print(f"  config_hash {summary.config_hash}")
 
 
-TASKS = ("study", "robustness")
+TASKS = ("study", "robustness", "detect_track")
 
 
 def run(cfg: DictConfig) -> None:
     """``uavfuse run``: the main job (or, under ``-m``, one sweep job); ``task=robustness`` (``experiment=
-    robustness``) the robustness study of the trained main job instead."""
+    robustness``) the robustness study of the trained main job instead, ``task=detect_track``
+    (``experiment=detect_track``) its detect-track study."""
     from uavfuse.errors import ConfigError
 
     if cfg.task not in TASKS:
@@ -139,6 +140,11 @@ def run(cfg: DictConfig) -> None:
         from uavfuse.robustness import run_robustness
 
         print(run_robustness(cfg).summary())
+        return
+    if cfg.task == "detect_track":
+        from uavfuse.detect_track import run_detect_track
+
+        print(run_detect_track(cfg).summary())
         return
     from uavfuse.study import driver
 

@@ -7,7 +7,7 @@ files only select a group option (``model=tiny``, ``train=demo``, …) or overri
 of code built from a plain mapping (``StreamDataModule(dict(root=...))``, ``parse_settings``) are these
 same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.datamodule.StreamDataConfig`), ``model``,
 ``train``, ``trainer``, ``logger``, ``eval``, ``dataset`` (with ``synth``), ``bench``, ``report``,
-``plan``, ``degrade``, ``robustness``, ``paths``; root keys ``task``, ``study``, ``seeds``,
+``plan``, ``degrade``, ``robustness``, ``detect_track``, ``paths``; root keys ``task``, ``study``, ``seeds``,
 ``modalities``, ``stream_workers``, ``img_size``, ``stream_overrides``, ``phase``.
 """
 
@@ -25,6 +25,7 @@ from uavfuse.stages.baseline import DetectorStageConfig
 from uavfuse.stages.evidential import EvidentialConfig
 from uavfuse.stages.gate import GateConfig
 from uavfuse.stages.gaussian import GaussianConfig
+from uavfuse.stages.tracker import TrackerStageConfig
 
 SCHEMA_NAME = "study_schema"
 
@@ -193,6 +194,38 @@ class RobustnessConfig:
     out: str = "${paths.reports}/robustness"
 
 
+def _tracker_stage(phase: str, **values: Any) -> Any:
+    return field(default_factory=lambda: TrackerStageConfig(phase=phase, **values))
+
+
+@dataclass
+class DetectTrackConfig:
+    """The detect-track study (``task: detect_track``, ``make run EXP=detect_track``;
+    ``uavfuse.detect_track``): per seed and stream a tracker on the main job's detector backbone, trained
+    in the stages ``siamcar`` → ``gaussian`` → ``evidential`` → ``verify`` (``TrackerStageConfig``) on
+    template/search pairs of the train split (``pairs_gap`` frames apart, the search crop moved by up to
+    ``pairs_shift`` of its side and scaled by up to ``exp(±pairs_scale)``); ``methods`` × ``configurations``
+    evaluated on ``data`` (``default``: the study's dataset; ``reappearance``: the synthetic preset
+    ``reappearance`` with long absences, generated under ``paths.data``), switching thresholds calibrated
+    on val, scored on test; the report goes to ``out``."""
+
+    methods: list[str] = field(default_factory=lambda: ["ir", "rgb", "dbf"])
+    configurations: list[str] = field(
+        default_factory=lambda: ["detect", "detect_track_peak", "detect_track_verify"]
+    )
+    data: list[str] = field(default_factory=lambda: ["default", "reappearance"])
+    reappearance: SynthConfig = field(default_factory=lambda: SynthConfig(name="reappearance"))
+    siamcar: TrackerStageConfig = _tracker_stage("siamcar", max_steps=300, lr=0.01)
+    gaussian: TrackerStageConfig = _tracker_stage("gaussian", max_steps=100, lr=1e-3)
+    evidential: TrackerStageConfig = _tracker_stage("evidential", max_steps=150, lr=1e-3)
+    verify: TrackerStageConfig = _tracker_stage("verify", optimizer="adam", max_steps=150, lr=0.01)
+    pairs_gap: int = 20
+    pairs_shift: float = 0.15
+    pairs_scale: float = 0.2
+    workers: int = 2
+    out: str = "${paths.reports}/detect_track"
+
+
 @dataclass
 class PathsConfig:
     """Where a study reads and writes; ``root`` is ``$UAVFUSE_ROOT`` or the start directory."""
@@ -243,6 +276,7 @@ class StudyConfig:
     plan: PlanConfig = field(default_factory=PlanConfig)
     degrade: DegradeConfig = field(default_factory=DegradeConfig)
     robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
+    detect_track: DetectTrackConfig = field(default_factory=DetectTrackConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 
 from uavfuse.study import training
-from uavfuse.study.training import _trainer, parse_settings
+from uavfuse.study.training import parse_settings, stage_trainer
 
 
 def test_lightning_bar_only_in_an_interactive_process_and_when_allowed(tmp_path, monkeypatch):
@@ -17,7 +17,7 @@ def test_lightning_bar_only_in_an_interactive_process_and_when_allowed(tmp_path,
     )
 
     def has_bar(settings=settings, **kwargs) -> bool:
-        trainer = _trainer(
+        trainer = stage_trainer(
             settings, tmp_path, max_steps=1, max_epochs=-1, logger=None, callbacks=[], **kwargs
         )
         return trainer.progress_bar_callback is not None

@@ -390,6 +390,12 @@ def seed_worker(worker_id: int) -> None:
     cv2.setRNGSeed(torch.initial_seed() % 2**31)
 
 
+def frame_cache_root(cache_dir: str | Path, root: str | Path) -> Path:
+    """``<cache_dir>/<sha256(resolved dataset root)[:16]>``: the frame caches of one dataset root."""
+    root_key = hashlib.sha256(str(Path(root).expanduser().resolve()).encode()).hexdigest()[:16]
+    return Path(cache_dir).expanduser() / root_key
+
+
 class StreamDataModule(L.LightningDataModule):
     """Train / val / test loaders of one modality (module doc); ``setup`` indexes and caches the splits."""
 
@@ -411,10 +417,7 @@ class StreamDataModule(L.LightningDataModule):
         """The cache of this dataset root (None when ``cache_dir`` is None)."""
         if self.config.cache_dir is None:
             return None
-        root_key = hashlib.sha256(str(Path(self.config.root).expanduser().resolve()).encode()).hexdigest()[
-            :16
-        ]
-        cache_root = Path(self.config.cache_dir).expanduser() / root_key
+        cache_root = frame_cache_root(self.config.cache_dir, self.config.root)
         return FrameCache(cache_root, self.config.jpeg_quality, self.img_size)
 
     def _index(self, split: str) -> tuple[FrameIndex, FrameReader]:

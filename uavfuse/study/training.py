@@ -264,7 +264,7 @@ class _Throughput(Callback):
         return self.images / self.seconds if self.seconds > 0 else float("nan")
 
 
-def _logger(
+def stage_logger(
     settings: Settings, workdir: Path, run_name: str, tags: Mapping[str, Any], params: Mapping[str, Any]
 ) -> MLFlowLogger | None:
     """An MLflow logger for this stage; the run id is kept in ``workdir`` so a resumed stage continues it."""
@@ -297,7 +297,7 @@ def stage_strategy(strategy: str, module: BaselineStage) -> str:
     return "ddp_find_unused_parameters_true" if strategy == "ddp" and module.ddp_finds_unused else strategy
 
 
-def _trainer(
+def stage_trainer(
     settings: Settings,
     workdir: Path,
     *,
@@ -355,12 +355,12 @@ def _trainer(
     )
 
 
-def _resume_path(workdir: Path) -> Path | None:
+def resume_path(workdir: Path) -> Path | None:
     path = workdir / LAST_CKPT
     return path if path.is_file() else None
 
 
-def _clean_checkpoints(workdir: Path) -> None:
+def clean_checkpoints(workdir: Path) -> None:
     for ckpt in workdir.glob("*.ckpt"):
         ckpt.unlink()
 
@@ -399,9 +399,9 @@ def _fit_detector_stage(
     config = _stage_config(settings, stage, modality, seed)
     precision = settings.train.precision
     tags = {"seed": seed, "modality": modality, "stage": stage, "artifact_key": key, "precision": precision}
-    logger = _logger(settings, workdir, f"{modality}-{stage}-seed{seed}", tags, config)
+    logger = stage_logger(settings, workdir, f"{modality}-{stage}-seed{seed}", tags, config)
     throughput = _Throughput()
-    trainer = _trainer(
+    trainer = stage_trainer(
         settings,
         workdir,
         max_steps=module.total_steps,
@@ -415,12 +415,12 @@ def _fit_detector_stage(
         strategy=stage_strategy(settings.trainer.strategy, module),
     )
     started = time.perf_counter()
-    trainer.fit(module, datamodule=datamodule, ckpt_path=_resume_path(workdir), weights_only=True)
+    trainer.fit(module, datamodule=datamodule, ckpt_path=resume_path(workdir), weights_only=True)
     seconds = time.perf_counter() - started
     if stage_cfg.validate and module.last_val_step != trainer.global_step:
         trainer.validate(module, datamodule=datamodule, verbose=False)
     torch.save(module.ema.module.state_dict(), workdir / WEIGHTS_FILE)
-    _clean_checkpoints(workdir)
+    clean_checkpoints(workdir)
     return {
         "model": module.ema.module.config,
         "weights": WEIGHTS_FILE,
@@ -486,8 +486,8 @@ def _fit_gate(
     initial = float(gate_bce(module.gate, *data.tensors).detach())
     tags = {"seed": seed, "stage": "gate", "encoding": encoding, "artifact_key": key}
     config = {"train": dataclasses.asdict(gate_cfg), "seed": seed, "encoding": encoding}
-    logger = _logger(settings, workdir, f"gate-{encoding}-seed{seed}", tags, config)
-    trainer = _trainer(
+    logger = stage_logger(settings, workdir, f"gate-{encoding}-seed{seed}", tags, config)
+    trainer = stage_trainer(
         settings,
         workdir,
         max_steps=-1,
@@ -501,12 +501,12 @@ def _fit_gate(
     trainer.fit(
         module,
         train_dataloaders=gate_loader(data, gate_cfg, seed),
-        ckpt_path=_resume_path(workdir),
+        ckpt_path=resume_path(workdir),
         weights_only=True,
     )
     final = float(gate_bce(module.gate, *data.tensors).detach())
     torch.save(module.gate.state_dict(), workdir / WEIGHTS_FILE)
-    _clean_checkpoints(workdir)
+    clean_checkpoints(workdir)
     return {
         "gate": {"num_classes": 2, "hidden": gate_cfg.hidden},
         "weights": WEIGHTS_FILE,

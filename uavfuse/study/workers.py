@@ -52,19 +52,21 @@ def run_in_workers(
     tasks: Sequence[tuple],
     workers: int,
     on_done: Callable[[int], None] | None = None,
-) -> None:
-    """``fn(*task)`` for every task in ``workers`` spawned processes (``fn`` and the tasks picklable);
-    ``on_done(count)`` after each finished task. A failed or interrupted task stops the queue (running
-    ones finish) and its error is raised here."""
+) -> list[Any]:
+    """``fn(*task)`` for every task in ``workers`` spawned processes (``fn``, the tasks and the results
+    picklable); ``on_done(count)`` after each finished task; the results in task order. A failed or
+    interrupted task stops the queue (running ones finish) and its error is raised here."""
     context = multiprocessing.get_context("spawn")
     init = {"initializer": _start_worker, "initargs": (os.getpid(), core_share(workers))}
     with ProcessPoolExecutor(workers, mp_context=context, **init) as pool:
-        futures = [pool.submit(fn, *task) for task in tasks]
+        futures = {pool.submit(fn, *task): i for i, task in enumerate(tasks)}
+        results: list[Any] = [None] * len(tasks)
         try:
             for done, future in enumerate(as_completed(futures), start=1):
-                future.result()
+                results[futures[future]] = future.result()
                 if on_done is not None:
                     on_done(done)
         except BaseException:
             pool.shutdown(wait=True, cancel_futures=True)
             raise
+    return results

@@ -1,0 +1,164 @@
+"""Detect-track on one split: every (method, tracking configuration) over every sequence, frame by frame.
+
+Detections are the streams' records (every frame: detect-track needs ``data.frame_stride = 1``); the
+frames are decoded once per sequence, in order, and shared by every run; each run is one
+:class:`~uavfuse.streaming.detect_track.DetectTrack` per sequence with its own
+:class:`~uavfuse.tracker.runtime.StreamTracker` per stream (the networks are shared, the states are not).
+
+A run's frames become a :class:`~uavfuse.fusion.methods.MethodOutput` (the deciding branch's fused opinion,
+DMS source, box and σ̂²; gate signal 0 where a box was reported and 1 elsewhere, so ``emitted(0.5)`` is the
+reported set) and are scored by the evaluation (:func:`~uavfuse.evaluation.scoring.split_metrics`: ``acc``,
+``miou``), plus ``track_share`` (frames decided in TRACK) and ``switches_per_100`` (DETECT↔TRACK changes
+per 100 frames).
+
+Calibration (:func:`calibrated_thresholds`, one pass on val with permissive thresholds: detection at the
+method's θ_cls with any σ̂², tracking at any u and σ̂²): the 95th percentiles of u_fused and σ̂²_best over
+successful initiations (DETECT frames that started tracking on the target, IoU ≥ 1e-5) and over frames
+where tracking was maintained on the target (TRACK frames, IoU ≥ 1e-5); a group without frames keeps the
+permissive value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from uavfuse.data.dataset import AntiUAVDataset
+from uavfuse.errors import ConfigError
+from uavfuse.evaluation.scoring import score_candidates, split_metrics
+from uavfuse.fusion.methods import MethodOutput, StreamOutputs, method_modalities
+from uavfuse.fusion.switching import PERCENTILE, TRACK, Thresholds
+from uavfuse.records.paired import PairedFrames
+from uavfuse.streaming.detect_track import DetectTrack
+from uavfuse.tracker.model import SiamTracker
+from uavfuse.tracker.runtime import StreamTracker
+
+SUCCESS_IOU = 1e-5
+VERIFICATION = {"detect_track_peak": "peak", "detect_track_verify": "verify"}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One method under one tracking configuration and its thresholds."""
+
+    method: str
+    configuration: str
+    thresholds: Thresholds
+
+
+@dataclass(frozen=True)
+class RunFrames:
+    """A run's per-frame results over a split's paired frames: ``state`` (True: TRACK), the method's
+    ``output`` and each frame's ``iou`` with its source stream's ground truth (0 without a box)."""
+
+    track: np.ndarray
+    output: MethodOutput
+    iou: np.ndarray
+
+
+def _frame(outputs: StreamOutputs, i: int) -> StreamOutputs:
+    return StreamOutputs(*(t[i : i + 1] for t in outputs))
+
+
+def run_split(
+    dataset: AntiUAVDataset,
+    paired: PairedFrames,
+    runs: Sequence[Run],
+    nets: Mapping[str, Mapping[str, SiamTracker]],
+    *,
+    lam: float = 1.0,
+    encoding: str = "vacuous",
+) -> dict[Run, RunFrames]:
+    """Every run over every sequence of ``paired`` (records of ``dataset``'s split); ``nets[configuration]
+    [modality]`` is the tracker network of a stream under a configuration."""
+    device = torch.device("cpu")
+    modalities = tuple(paired.streams)
+    outputs = {m: StreamOutputs.of(paired.stream(m)) for m in modalities}
+    rows: dict[Run, list] = {run: [] for run in runs}
+    for k, name in enumerate(paired.sequences):
+        index = np.flatnonzero(paired.sequence_id == k)
+        if not np.array_equal(paired.frame[index], np.arange(index.size)):
+            raise ConfigError(f"{name}: detect-track needs a record for every frame (data.frame_stride=1)")
+        seq = dataset[name]
+        loops = {}
+        for run in runs:
+            streams = method_modalities(run.method, modalities)
+            trackers = {
+                m: StreamTracker(nets[run.configuration][m], device, VERIFICATION[run.configuration])
+                for m in streams
+            }
+            loops[run] = DetectTrack(run.method, run.thresholds, trackers, lam=lam, encoding=encoding)
+        decoders = [seq.frames(m, 0, index.size) for m in modalities]
+        for i, images in zip(index, zip(*decoders, strict=True), strict=True):
+            frames = dict(zip(modalities, images, strict=True))
+            detections = {m: _frame(outputs[m], int(i)) for m in modalities}
+            for run, loop in loops.items():
+                rows[run].append(loop.step(detections, frames))
+    return {run: _run_frames(run, rows[run], paired) for run in runs}
+
+
+def _run_frames(run: Run, outcomes: list, paired: PairedFrames) -> RunFrames:
+    modalities = method_modalities(run.method, tuple(paired.streams))
+    reported = np.array([o.reported for o in outcomes])
+    belief = np.array([[o.b_uav, o.b_bg] for o in outcomes])
+    u = np.array([o.u for o in outcomes])
+    source = np.array(
+        [-1 if o.source is None else modalities.index(o.source) for o in outcomes], dtype=np.int64
+    )
+    box = np.stack([o.box for o in outcomes])
+    sigma2 = np.array([o.sigma2 for o in outcomes])
+    output = MethodOutput(
+        method=run.method,
+        modalities=modalities,
+        belief=belief,
+        uncertainty=u,
+        gate_signal=np.where(reported, 0.0, 1.0),
+        score=belief[:, 0] + u / 2,
+        source=source,
+        box=box,
+        sigma2=sigma2,
+    )
+    iou = score_candidates(output, paired).iou
+    return RunFrames(np.array([o.state == TRACK for o in outcomes]), output, iou)
+
+
+def run_metrics(frames: RunFrames, paired: PairedFrames, variant: str) -> dict[str, float]:
+    """``acc``, ``miou``, ``track_share`` and ``switches_per_100`` of a run (module docs)."""
+    scored = score_candidates(frames.output, paired)
+    metrics = split_metrics(frames.output, scored, paired, 0.5, variant)
+    same_sequence = paired.sequence_id[1:] == paired.sequence_id[:-1]
+    switches = int((frames.track[1:] != frames.track[:-1])[same_sequence].sum())
+    return {
+        "acc": metrics["acc"],
+        "miou": metrics["miou"],
+        "track_share": float(frames.track.mean()),
+        "switches_per_100": 100.0 * switches / max(len(frames.track), 1),
+    }
+
+
+def permissive(theta_cls: float) -> Thresholds:
+    """The calibration pass's thresholds: detection at ``theta_cls`` with any σ̂², tracking at any u, σ̂²."""
+    return Thresholds(cls_det=theta_cls, loc_det=math.inf, cls_trk=1.0 + 1e-9, loc_trk=math.inf)
+
+
+def calibrated_thresholds(frames: RunFrames, start: Thresholds) -> Thresholds:
+    """The thresholds from a calibration pass run at ``start`` (module docs)."""
+    out = frames.output
+    success = frames.iou >= SUCCESS_IOU
+    started = ~frames.track & out.emitted(0.5) & success
+    maintained = frames.track & success
+
+    def p95(values: np.ndarray, mask: np.ndarray, fallback: float) -> float:
+        chosen = values[mask & np.isfinite(values)]
+        return float(np.percentile(chosen, PERCENTILE)) if chosen.size else fallback
+
+    return Thresholds(
+        cls_det=p95(out.uncertainty, started, start.cls_det),
+        loc_det=p95(out.sigma2, started, start.loc_det),
+        cls_trk=p95(out.uncertainty, maintained, start.cls_trk),
+        loc_trk=p95(out.sigma2, maintained, start.loc_trk),
+    )

@@ -1,0 +1,317 @@
+"""The detect-track study (``task: detect_track``, ``make run EXP=detect_track``): the study's appendix
+system, and the experiment that separates its two explanations for detect-track not helping.
+
+Steps, per seed (``detect_track.workers`` processes side by side):
+
+1. the main job's detectors, clean records and θ_cls, read-only (a missing one says to run the main job);
+2. per stream: the ``reappearance`` data's records (the main job's detector on the synthetic preset with
+   long occlusions, generated once under ``paths.data``) and the four tracker stages
+   (:mod:`uavfuse.detect_track.trackers`), all content-addressed artifacts;
+3. per data set: ``detect`` = the evaluation's decisions at the method's θ_cls (calibrated on the default
+   val split, as the main job does); per tracking configuration (``detect_track_peak``: the tracker's
+   opinion at the score map's peak, the study's; ``detect_track_verify``: the verification head's) the
+   switching thresholds calibrated on val (:func:`uavfuse.detect_track.evaluate.calibrated_thresholds`)
+   and the test split scored (:mod:`uavfuse.detect_track.evaluate`);
+4. seed 0, default data, DBF: the ±0.1 sensitivity of val Acc around each calibrated threshold.
+
+The report (:mod:`uavfuse.detect_track.report`) goes to ``detect_track.out`` through a temporary folder
+and is logged as a ``kind=detect_track`` MLflow run under the study's parent. Methods are fused at λ = 1
+under the vacuous encoding (the study's setting).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from omegaconf import DictConfig, OmegaConf
+
+from uavfuse.console import ProgressLine, say
+from uavfuse.data.dataset import AntiUAVDataset
+from uavfuse.data.synth import generate_dataset
+from uavfuse.data.synth.config import as_synth_config
+from uavfuse.detect_track import report
+from uavfuse.detect_track.evaluate import (
+    Run,
+    calibrated_thresholds,
+    permissive,
+    run_metrics,
+    run_split,
+)
+from uavfuse.detect_track.trackers import TRACKER_STAGES, load_tracker, train_trackers
+from uavfuse.errors import ConfigError
+from uavfuse.evaluation.scoring import calibrate_theta, score_candidates, split_metrics
+from uavfuse.fusion.methods import FUSION_ORDER, STREAM_METHODS, apply_method
+from uavfuse.fusion.switching import sensitivity_grid
+from uavfuse.records.paired import PairedFrames, pair_records
+from uavfuse.records.schema import read_records
+from uavfuse.report.render import write_table
+from uavfuse.staging import staged_dir
+from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
+from uavfuse.study.driver import check_dataset, study_tracking
+from uavfuse.study.inference import infer_stream
+from uavfuse.study.mlflow_runs import end_run, git_sha, log_params, start_run
+from uavfuse.study.streams import stream_cfg, train_seed
+from uavfuse.study.training import parse_settings, train_stream
+from uavfuse.study.workers import run_in_workers
+
+TRACKING = ("detect_track_peak", "detect_track_verify")
+SPLITS = ("val", "test")
+CONFIG_STAGE = {"detect_track_peak": "evidential", "detect_track_verify": "verify"}
+
+
+@dataclass(frozen=True)
+class DetectTrackResult:
+    out: Path
+    run_id: str | None
+
+    def summary(self) -> str:
+        return f"detect-track report in {self.out}" + (f" (MLflow run {self.run_id})" if self.run_id else "")
+
+
+def _main_job(cfg: DictConfig, seed: int) -> tuple[dict[str, Artifact], dict[str, dict[str, Artifact]]]:
+    store = ArtifactStore(cfg.paths.artifacts, read_only=True)
+    try:
+        weights = {m: train_stream(stream_cfg(cfg, m), m, seed, store)["evidential"] for m in FUSION_ORDER}
+        records = train_seed(cfg, seed, store).records
+    except MissingArtifactError as err:
+        raise ConfigError(
+            f"{cfg.paths.artifacts}: the main job's trained streams for seed {seed} are missing ({err}); "
+            "the detect-track study reuses the main job's detectors: run the main job first (make run)"
+        ) from err
+    return weights, records
+
+
+def _data_cfg(cfg: DictConfig, modality: str, root: Path) -> DictConfig:
+    scfg = stream_cfg(cfg, modality)
+    scfg.data.root = str(root)
+    return scfg
+
+
+def _stream_task(cfg: dict, seed: int, modality: str, root: str) -> dict[str, Any]:
+    """One stream of one seed (a worker): the reappearance records and the tracker stages."""
+    cfg = OmegaConf.create(cfg)
+    store = ArtifactStore(cfg.paths.artifacts)
+    weights, _ = _main_job(cfg, seed)
+    records = {
+        split: infer_stream(
+            _data_cfg(cfg, modality, Path(root)), modality, split, weights[modality], store, progress=False
+        )
+        for split in SPLITS
+    }
+    trackers = train_trackers(cfg, modality, seed, weights[modality], store)
+    return {"records": records, "trackers": trackers}
+
+
+def _paired(records: dict[str, dict[str, Artifact]]) -> dict[str, PairedFrames]:
+    return {s: pair_records({m: read_records(a.path) for m, a in records[s].items()}) for s in SPLITS}
+
+
+def _detect_rows(paired: dict[str, PairedFrames], thetas: dict[str, float], variant: str) -> list[dict]:
+    rows = []
+    for method, theta in thetas.items():
+        out = apply_method(method, paired["test"])
+        metrics = split_metrics(out, score_candidates(out, paired["test"]), paired["test"], theta, variant)
+        values = {"acc": metrics["acc"], "miou": metrics["miou"], "track_share": 0.0, "switches_per_100": 0.0}
+        rows += [
+            {"configuration": "detect", "method": method, "metric": k, "value": v} for k, v in values.items()
+        ]
+    return rows
+
+
+def _samples(frames) -> dict[str, np.ndarray]:
+    out = frames.output
+    return {
+        "track": frames.track,
+        "success": frames.iou >= 1e-5,
+        "has_box": out.has_box,
+        "b_uav": out.belief[:, 0],
+        "sigma2": out.sigma2,
+        "u": out.uncertainty,
+    }
+
+
+def _seed_task(cfg: dict, seed: int, roots: dict[str, str], streams: dict[str, dict]) -> dict[str, Any]:
+    """Every data set, method and configuration of one seed (a worker): rows, thresholds, samples."""
+    cfg = OmegaConf.create(cfg)
+    dt = cfg.detect_track
+    variant = str(cfg.eval.acc_variant)
+    weights, main_records = _main_job(cfg, seed)
+    methods = list(dt.methods)
+    tracking = [c for c in dt.configurations if c in TRACKING]
+    paired = {"default": _paired(main_records)}
+    for data in dt.data:
+        if data != "default":
+            paired[data] = _paired({s: {m: streams[m]["records"][s] for m in FUSION_ORDER} for s in SPLITS})
+    val = paired["default"]["val"]
+    thetas = {}
+    for method in methods:
+        out = apply_method(method, val)
+        thetas[method] = calibrate_theta(out, score_candidates(out, val), val, variant)[0]
+    nets = {
+        c: {m: load_tracker(streams[m]["trackers"][CONFIG_STAGE[c]], weights[m]) for m in FUSION_ORDER}
+        for c in tracking
+    }
+    rows, thresholds, samples, sensitivity = [], [], {}, []
+    for data in dt.data:
+        datasets = {s: AntiUAVDataset(Path(roots[data]), s) for s in SPLITS}
+        if "detect" in dt.configurations:
+            rows += [{**r, "data": data} for r in _detect_rows(paired[data], thetas, variant)]
+        start = [Run(m, c, permissive(thetas[m])) for m in methods for c in tracking]
+        calibration = run_split(datasets["val"], paired[data]["val"], start, nets)
+        runs = []
+        for run in start:
+            calibrated = calibrated_thresholds(calibration[run], run.thresholds)
+            runs.append(Run(run.method, run.configuration, calibrated))
+            thresholds.append(
+                {"seed": seed, "data": data, "method": run.method, "configuration": run.configuration}
+                | dataclasses.asdict(calibrated)
+            )
+            if seed == int(cfg.seeds[0]) and data == "default":
+                samples[(run.configuration, run.method)] = _samples(calibration[run])
+        tested = run_split(datasets["test"], paired[data]["test"], runs, nets)
+        for run in runs:
+            metrics = run_metrics(tested[run], paired[data]["test"], variant)
+            rows += [
+                {
+                    "configuration": run.configuration,
+                    "data": data,
+                    "method": run.method,
+                    "metric": k,
+                    "value": v,
+                }
+                for k, v in metrics.items()
+            ]
+        if seed == int(cfg.seeds[0]) and data == "default" and "dbf" in methods:
+            grid = [
+                (run.configuration, name, offset, t)
+                for run in runs
+                if run.method == "dbf"
+                for name, offset, t in sensitivity_grid(run.thresholds)
+            ]
+            probe = [Run("dbf", c, t) for c, _, _, t in grid]
+            probed = run_split(datasets["val"], paired[data]["val"], list(dict.fromkeys(probe)), nets)
+            for (config, name, offset, t), run in zip(grid, probe, strict=True):
+                acc = run_metrics(probed[run], paired[data]["val"], variant)["acc"]
+                sensitivity.append(
+                    {
+                        "configuration": config,
+                        "threshold": name,
+                        "offset": offset,
+                        "value": getattr(t, name) if name != "all" else np.nan,
+                        "val_acc": acc,
+                    }
+                )
+    return {
+        "rows": [{**r, "seed": seed, "split": "test"} for r in rows],
+        "thresholds": thresholds,
+        "samples": samples,
+        "sensitivity": sensitivity,
+    }
+
+
+def _data_roots(cfg: DictConfig) -> dict[str, str]:
+    roots = {"default": str(Path(cfg.data.root).expanduser())}
+    dt = cfg.detect_track
+    if "reappearance" in dt.data:
+        synth = as_synth_config(dt.reappearance)
+        root = Path(cfg.paths.data).expanduser() / "synth" / synth.name
+        generate_dataset(synth, root, num_workers=int(cfg.data.num_workers) or 1)
+        roots["reappearance"] = str(root)
+    unknown = sorted(set(dt.data) - set(roots))
+    if unknown:
+        raise ConfigError(f"detect_track.data: unknown data sets {unknown}; known: default, reappearance")
+    return roots
+
+
+def run_detect_track(cfg: DictConfig) -> DetectTrackResult:
+    """The study (module docs)."""
+    check_dataset(cfg)
+    dt = cfg.detect_track
+    if int(parse_settings(cfg).data.frame_stride) != 1:
+        raise ConfigError("detect_track needs every frame's record: data.frame_stride must be 1")
+    unknown = sorted(set(dt.methods) - set(STREAM_METHODS) - {"dbf", "abf", "dbf_doc", "naive"})
+    if unknown:
+        raise ConfigError(f"detect_track.methods: {unknown} are not uncertainty-gated fusion methods")
+    seeds = [int(s) for s in cfg.seeds]
+    for seed in seeds:
+        _main_job(cfg, seed)  # fail early, before generating or training anything
+    roots = _data_roots(cfg)
+    resolved = OmegaConf.to_container(cfg, resolve=True)
+    workers = max(1, int(dt.workers))
+    steps = sum(int(dt[stage].max_steps) for stage in TRACKER_STAGES)
+    say(
+        f"[detect-track] {len(seeds)} seeds x {len(dt.methods)} methods x {list(dt.configurations)} on "
+        f"{list(dt.data)}; trackers: {steps} steps per stream"
+    )
+    tasks = [
+        (resolved, seed, m, roots.get("reappearance", roots["default"]))
+        for seed in seeds
+        for m in FUSION_ORDER
+    ]
+    line = ProgressLine("detect-track", "streams", len(tasks), "streams", min_seconds=20.0)
+    line.start()
+    built = _run(_stream_task, tasks, workers, line)
+    line.finish(len(tasks))
+    streams = {seed: {} for seed in seeds}
+    for (_, seed, m, _), result in zip(tasks, built, strict=True):
+        streams[seed][m] = result
+    line = ProgressLine("detect-track", "evaluate", len(seeds), "seeds", min_seconds=20.0)
+    line.start()
+    results = _run(_seed_task, [(resolved, seed, roots, streams[seed]) for seed in seeds], workers, line)
+    line.finish(len(seeds))
+    rows = pd.DataFrame([r for res in results for r in res["rows"]])
+    tidy = report.tidy_rows(rows)
+    out = Path(dt.out)
+    about = {
+        "data": ", ".join(f"{k} ({v})" for k, v in roots.items()),
+        "seeds": ", ".join(map(str, seeds)),
+        "fusion": "λ = 1, vacuous encoding; detect: the main job's gate, θ_cls calibrated on default val",
+        "thresholds": "calibrated per seed, data set, method and configuration on val (95th percentiles)",
+    }
+    with staged_dir(out) as tmp:
+        write_table(report.detect_track_table(tidy), tmp / "tables")
+        pd.DataFrame([t for res in results for t in res["thresholds"]]).to_csv(
+            tmp / "tables" / "thresholds.csv", index=False
+        )
+        pd.DataFrame([s for res in results for s in res["sensitivity"]]).to_csv(
+            tmp / "tables" / "sensitivity.csv", index=False
+        )
+        for (config, method), samples in results[0]["samples"].items():
+            title = (
+                f"{config}, {report.DISPLAY.get(method, method)}: switching signals on val (seed {seeds[0]})"
+            )
+            report.histogram_figure(samples, title, tmp / "figures" / f"signals_{config}_{method}.png")
+        (tmp / "findings.md").write_text(report.findings(rows, about, list(dt.methods)), encoding="utf-8")
+    run_id = _log_run(cfg, out)
+    say(f"[detect-track] report    {out}")
+    return DetectTrackResult(out, run_id)
+
+
+def _run(fn, tasks: list[tuple], workers: int, line: ProgressLine) -> list[Any]:
+    if workers == 1 or len(tasks) == 1:
+        results = []
+        for done, task in enumerate(tasks, start=1):
+            results.append(fn(*task))
+            line.update(done)
+        return results
+    return run_in_workers(fn, tasks, min(workers, len(tasks)), on_done=line.update)
+
+
+def _log_run(cfg: DictConfig, out: Path) -> str | None:
+    """A ``kind=detect_track`` MLflow run under the study's parent, holding the report and its settings."""
+    import mlflow
+
+    with study_tracking(cfg) as tracking:
+        tags = {"kind": "detect_track", "experiment": tracking.experiment, "git_sha": git_sha()}
+        run_id = start_run(tracking.uri, tracking.experiment_id, "detect_track", tags, tracking.parent_run_id)
+        log_params(
+            tracking.uri, run_id, {"detect_track": OmegaConf.to_container(cfg.detect_track, resolve=True)}
+        )
+        mlflow.MlflowClient(tracking.uri).log_artifacts(run_id, str(out), artifact_path="detect_track")
+        end_run(tracking.uri, run_id)
+    return run_id
