@@ -215,10 +215,10 @@ class DetectTrackConfig:
     )
     data: list[str] = field(default_factory=lambda: ["default", "reappearance"])
     reappearance: SynthConfig = field(default_factory=lambda: SynthConfig(name="reappearance"))
-    siamcar: TrackerStageConfig = _tracker_stage("siamcar", max_steps=300, lr=0.01)
-    gaussian: TrackerStageConfig = _tracker_stage("gaussian", max_steps=100, lr=1e-3)
-    evidential: TrackerStageConfig = _tracker_stage("evidential", max_steps=150, lr=1e-3)
-    verify: TrackerStageConfig = _tracker_stage("verify", optimizer="adam", max_steps=150, lr=0.01)
+    siamcar: TrackerStageConfig = _tracker_stage("siamcar", max_steps=200, lr=0.01)
+    gaussian: TrackerStageConfig = _tracker_stage("gaussian", max_steps=60, lr=1e-3)
+    evidential: TrackerStageConfig = _tracker_stage("evidential", max_steps=100, lr=1e-3)
+    verify: TrackerStageConfig = _tracker_stage("verify", optimizer="adam", max_steps=100, lr=0.01)
     pairs_gap: int = 20
     pairs_shift: float = 0.15
     pairs_scale: float = 0.2

@@ -12,7 +12,8 @@ Steps, per seed (``detect_track.workers`` processes side by side):
    opinion at the score map's peak, the study's; ``detect_track_verify``: the verification head's) the
    switching thresholds calibrated on val (:func:`uavfuse.detect_track.evaluate.calibrated_thresholds`)
    and the test split scored (:mod:`uavfuse.detect_track.evaluate`);
-4. seed 0, default data, DBF: the ±0.1 sensitivity of val Acc around each calibrated threshold.
+4. seed 0, default data, DBF, ``detect_track_peak`` (the study's): the ±0.1 sensitivity of val Acc
+   around each calibrated threshold.
 
 The report (:mod:`uavfuse.detect_track.report`) goes to ``detect_track.out`` through a temporary folder
 and is logged as a ``kind=detect_track`` MLflow run under the study's parent. Methods are fused at λ = 1
@@ -62,6 +63,7 @@ from uavfuse.study.workers import run_in_workers
 TRACKING = ("detect_track_peak", "detect_track_verify")
 SPLITS = ("val", "test")
 CONFIG_STAGE = {"detect_track_peak": "evidential", "detect_track_verify": "verify"}
+SENSITIVITY_CONFIGURATION = "detect_track_peak"  # the study's own
 
 
 @dataclass(frozen=True)
@@ -190,7 +192,7 @@ def _seed_task(cfg: dict, seed: int, roots: dict[str, str], streams: dict[str, d
             grid = [
                 (run.configuration, name, offset, t)
                 for run in runs
-                if run.method == "dbf"
+                if run.method == "dbf" and run.configuration == SENSITIVITY_CONFIGURATION
                 for name, offset, t in sensitivity_grid(run.thresholds)
             ]
             probe = [Run("dbf", c, t) for c, _, _, t in grid]

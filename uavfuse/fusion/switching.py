@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -83,14 +83,16 @@ class Switcher:
         self.thresholds = thresholds
         self.state = DETECT
 
-    def step(self, detection: Signal, tracking: Signal | None = None) -> Step:
-        """Decide one frame from its detection signal and, in TRACK, its tracking signal (required then)."""
+    def step(self, detection: Signal | Callable[[], Signal], tracking: Signal | None = None) -> Step:
+        """Decide one frame from its detection signal (or a function giving it, called only when the
+        detection decides the frame) and, in TRACK, its tracking signal (required then)."""
         t = self.thresholds
         if self.state == TRACK:
             if tracking is None:
                 raise ValueError("in TRACK a frame needs the tracking signal")
             if tracking.passes(t.cls_trk, t.loc_trk):
                 return Step(TRACK, True, TRACK)
+        detection = detection() if callable(detection) else detection
         detected = detection.passes(t.cls_det, t.loc_det)
         self.state = TRACK if detected else DETECT
         return Step(DETECT, detected, self.state)

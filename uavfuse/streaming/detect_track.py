@@ -118,7 +118,6 @@ class DetectTrack:
 
     def step(self, detections: Mapping[str, StreamOutputs], frames: Mapping[str, np.ndarray]) -> FrameOutcome:
         """Decide one frame from each stream's detection (one frame) and image."""
-        detected = self._decide(detections)
         tracked = None
         if self.switch.state == TRACK:
             outputs = {
@@ -126,9 +125,16 @@ class DetectTrack:
                 for m in self.modalities
             }
             tracked = self._decide(outputs)
-        step = self.switch.step(_signal(detected), None if tracked is None else _signal(tracked))
+        decided: list[Decisions] = []  # the detection decision, made only when it decides the frame
+
+        def detection() -> Signal:
+            decided.append(self._decide(detections))
+            return _signal(decided[0])
+
+        step = self.switch.step(detection, None if tracked is None else _signal(tracked))
         if step.state == TRACK:
             return _outcome(TRACK, True, tracked)
+        detected = decided[0]
         if (
             step.next_state == TRACK
         ):  # a passing detection (re)starts the trackers of the streams that detected

@@ -17,6 +17,7 @@ Boxes are ``[x1, y1, x2, y2]`` unless named ``xywh``; crop pixels unless named f
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -61,15 +62,19 @@ def to_frame(box: Tensor, center: Tensor, side: Tensor, size: int = SEARCH) -> T
     return box * k + torch.cat([origin, origin], dim=-1)
 
 
+@functools.cache
 def cell_centers(response: int = RESPONSE, stride: int = STRIDE, search: int = SEARCH) -> Tensor:
-    """[response, response, 2] search-crop pixel (x, y) of every score-map cell (module docs)."""
+    """[response, response, 2] search-crop pixel (x, y) of every score-map cell (module docs); computed
+    once (callers must not modify it)."""
     offsets = (torch.arange(response, dtype=torch.float32) - response // 2) * stride + search / 2
     y, x = torch.meshgrid(offsets, offsets, indexing="ij")
     return torch.stack([x, y], dim=-1)
 
 
+@functools.cache
 def cosine_window(response: int = RESPONSE) -> Tensor:
-    """[response, response] outer product of Hann windows (1 at the centre, 0 at the corners)."""
+    """[response, response] outer product of Hann windows (1 at the centre, > 0 at the corners); computed
+    once."""
     hann = torch.hann_window(response + 2, periodic=False, dtype=torch.float32)[1:-1]
     return hann[:, None] * hann[None, :] / hann.max() ** 2
 
