@@ -300,7 +300,8 @@ class DetectConfig:
     stream's own (``ir`` / ``rgb``) with one; ``theta_cls``: ``auto`` (the θ the study's evaluation
     calibrated for this method, read from MLflow) or a number. ``video``: write ``annotated.mp4``;
     ``batch_size``: paired frames per forward pass; ``device``: null = the study's
-    ``trainer.accelerator``."""
+    ``trainer.accelerator``; ``tracking``: ``peak`` or ``verify`` runs detect-track with the detect-track
+    study's trackers and thresholds for this seed and method (``make run EXP=detect_track`` first)."""
 
     visible: str | None = None
     infrared: str | None = None
@@ -317,6 +318,7 @@ class DetectConfig:
     video: bool = True
     batch_size: int = 1
     device: str | None = None
+    tracking: str | None = None
 
 
 def register_configs() -> None:

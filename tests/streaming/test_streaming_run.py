@@ -16,13 +16,16 @@ from video_factory import SIZES, default_labels, write_frames, write_labels, wri
 
 from uavfuse.data import AntiUAVDataset, DatasetError, PairingWarning
 from uavfuse.evaluation import evaluate_records
-from uavfuse.fusion.methods import apply_method
+from uavfuse.fusion.detect_track import DetectTrack, frame_outputs
+from uavfuse.fusion.methods import StreamOutputs, apply_method
+from uavfuse.fusion.switching import Thresholds
 from uavfuse.records.inference import predict_split
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import validate_records
 from uavfuse.streaming.inputs import open_sequence, open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import FRAMES_FILE, SUMMARY_FILE, VIDEO_FILE, run_detect
+from uavfuse.tracker.runtime import TrackedBox
 
 HW = (64, 96)
 MODALITIES = ("visible", "infrared")
@@ -226,3 +229,38 @@ def test_a_folder_that_is_no_sequence_is_an_error(tmp_path):
         open_sequence(tmp_path / "absent")
     with pytest.raises(DatasetError, match="not an Anti-UAV sequence folder"):
         open_sequence(tmp_path)
+
+
+class _SteadyTracker:
+    """Always reports the same confident box (the records' detector is what varies)."""
+
+    def start(self, frame, box):
+        self.box = np.asarray(box, dtype=np.float64)
+
+    def step(self, frame):
+        return TrackedBox(self.box, 0.9, (0.8, 0.0), 0.2, 0.05)
+
+
+def test_detect_with_tracking_runs_the_detect_track_loop_and_shows_the_state(setup, tmp_path):
+    paired = pair_records(setup["records"])
+    streams = {m: StreamOutputs.of(paired.stream(m)) for m in MODALITIES}
+    thresholds = Thresholds(cls_det=1.0, loc_det=100.0, cls_trk=0.5, loc_trk=100.0)
+    loop = DetectTrack("dbf", thresholds, {m: _SteadyTracker() for m in MODALITIES})
+    blank = {m: np.zeros((2, 2, 3), np.uint8) for m in MODALITIES}
+    expected = [
+        loop.step({m: frame_outputs(streams[m], i) for m in MODALITIES}, blank)
+        for i in range(paired.num_frames)
+    ]
+    fresh = DetectTrack("dbf", thresholds, {m: _SteadyTracker() for m in MODALITIES})
+    summary = run_detect(
+        open_sequence(setup["sequence"]),
+        detector(setup["model"]),
+        Rule("dbf", 0.5),
+        tmp_path / "o",
+        tracking=fresh,
+    )
+    rows = read_frames(tmp_path / "o")
+    assert [r["state"] for r in rows] == [o.state for o in expected]
+    assert [r["emitted"] for r in rows] == [o.reported for o in expected]
+    assert {o.state for o in expected} == {"DETECT", "TRACK"}  # both branches decide frames here
+    assert summary["frames"] == len(rows) and np.isfinite(summary["acc"])

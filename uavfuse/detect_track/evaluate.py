@@ -2,7 +2,7 @@
 
 Detections are the streams' records (every frame: detect-track needs ``data.frame_stride = 1``); the
 frames are decoded once per sequence, in order, and shared by every run; each run is one
-:class:`~uavfuse.streaming.detect_track.DetectTrack` per sequence with its own
+:class:`~uavfuse.fusion.detect_track.DetectTrack` per sequence with its own
 :class:`~uavfuse.tracker.runtime.StreamTracker` per stream (the networks are shared, the states are not).
 
 A run's frames become a :class:`~uavfuse.fusion.methods.MethodOutput` (the deciding branch's fused opinion,
@@ -30,10 +30,10 @@ import torch
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import score_candidates, split_metrics
+from uavfuse.fusion.detect_track import DetectTrack, frame_outputs, outcomes_output
 from uavfuse.fusion.methods import MethodOutput, StreamOutputs, method_modalities
-from uavfuse.fusion.switching import PERCENTILE, TRACK, Thresholds
+from uavfuse.fusion.switching import PERCENTILE, Thresholds
 from uavfuse.records.paired import PairedFrames
-from uavfuse.streaming.detect_track import DetectTrack
 from uavfuse.tracker.model import SiamTracker
 from uavfuse.tracker.runtime import StreamTracker
 
@@ -58,10 +58,6 @@ class RunFrames:
     track: np.ndarray
     output: MethodOutput
     iou: np.ndarray
-
-
-def _frame(outputs: StreamOutputs, i: int) -> StreamOutputs:
-    return StreamOutputs(*(t[i : i + 1] for t in outputs))
 
 
 def run_split(
@@ -95,35 +91,17 @@ def run_split(
         decoders = [seq.frames(m, 0, index.size) for m in modalities]
         for i, images in zip(index, zip(*decoders, strict=True), strict=True):
             frames = dict(zip(modalities, images, strict=True))
-            detections = {m: _frame(outputs[m], int(i)) for m in modalities}
+            detections = {m: frame_outputs(outputs[m], int(i)) for m in modalities}
             for run, loop in loops.items():
                 rows[run].append(loop.step(detections, frames))
     return {run: _run_frames(run, rows[run], paired) for run in runs}
 
 
 def _run_frames(run: Run, outcomes: list, paired: PairedFrames) -> RunFrames:
-    modalities = method_modalities(run.method, tuple(paired.streams))
-    reported = np.array([o.reported for o in outcomes])
-    belief = np.array([[o.b_uav, o.b_bg] for o in outcomes])
-    u = np.array([o.u for o in outcomes])
-    source = np.array(
-        [-1 if o.source is None else modalities.index(o.source) for o in outcomes], dtype=np.int64
+    output, track = outcomes_output(
+        run.method, method_modalities(run.method, tuple(paired.streams)), outcomes
     )
-    box = np.stack([o.box for o in outcomes])
-    sigma2 = np.array([o.sigma2 for o in outcomes])
-    output = MethodOutput(
-        method=run.method,
-        modalities=modalities,
-        belief=belief,
-        uncertainty=u,
-        gate_signal=np.where(reported, 0.0, 1.0),
-        score=belief[:, 0] + u / 2,
-        source=source,
-        box=box,
-        sigma2=sigma2,
-    )
-    iou = score_candidates(output, paired).iou
-    return RunFrames(np.array([o.state == TRACK for o in outcomes]), output, iou)
+    return RunFrames(track, output, score_candidates(output, paired).iou)
 
 
 def run_metrics(frames: RunFrames, paired: PairedFrames, variant: str) -> dict[str, float]:

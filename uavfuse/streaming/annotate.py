@@ -4,7 +4,8 @@ Views are scaled to a common height (:data:`VIEW_HEIGHT` px, at most the tallest
 first. Each view shows its own detection box (the stream's own, whether or not it was selected) and a
 line with b_uav, u and σ̂² of that stream. The view whose box dynamic modality selection chose is framed:
 green when the gate reported the drone, orange when the gate held it back. The header line shows the
-method, the fused belief b = (uav, bg), u, the conflict C between the streams and the gate's decision.
+method, the fused belief b = (uav, bg), u, the conflict C between the streams, the state (detect-track)
+and the decision.
 Drawing is done in BGR, OpenCV's order for writing video.
 """
 
@@ -40,7 +41,8 @@ class StreamView:
 @dataclass(frozen=True)
 class FusedView:
     """The frame's decision: method text, fused b (uav, bg) and u, conflict C (NaN: one stream), the
-    selected stream (None: none detected) and whether the box was reported."""
+    selected stream (None: none detected), whether the box was reported and, with detect-track, the
+    state (DETECT / TRACK) that decided it."""
 
     method: str
     b_uav: float
@@ -49,6 +51,7 @@ class FusedView:
     conflict: float
     selected: str | None
     emitted: bool
+    state: str | None = None
 
 
 def canvas_size(frame_sizes: Mapping[str, tuple[int, int]]) -> tuple[int, int]:
@@ -96,6 +99,8 @@ def annotate(views: Mapping[str, StreamView], fused: FusedView, size: tuple[int,
     decision = "REPORTED" if fused.emitted else "absent"
     c = "" if np.isnan(fused.conflict) else f"  C {fused.conflict:.2f}"
     source = f" from {SHORT.get(fused.selected, fused.selected)}" if fused.emitted and fused.selected else ""
+    if fused.state is not None:
+        decision = f"{fused.state}: {decision}"
     header = (
         f"{fused.method}  b ({fused.b_uav:.2f}, {fused.b_bg:.2f})  u {fused.u:.2f}{c}  {decision}{source}"
     )

@@ -8,6 +8,10 @@ the same frames ``detect`` decides exactly what the evaluation decides from the 
 Acc is accumulated as additive per-sequence counts (:func:`uavfuse.evaluation.scoring.acc_counts`), so
 memory stays constant however long the video is.
 
+With detect-track (``tracking``, a :class:`~uavfuse.fusion.detect_track.DetectTrack` of the same method) the
+frames are decided one by one by the study's state machine, detectors and trackers, the same loop the
+detect-track study runs.
+
 Decoding and letterboxing run ahead in a thread (:func:`uavfuse.streaming.threads.prefetch`). The time
 spent in the networks' forward passes is measured by forward hooks (CUDA synchronised), for the
 model-only frame rate.
@@ -27,13 +31,23 @@ from torch import nn
 from uavfuse.data.stream import normalise_images
 from uavfuse.detector import inference_copy
 from uavfuse.evaluation.scoring import acc_counts, score_candidates
-from uavfuse.fusion.methods import FUSION_ORDER, GateFn, MethodOutput, apply_method, stream_conflict
+from uavfuse.fusion.detect_track import DetectTrack, frame_outputs, outcomes_output
+from uavfuse.fusion.methods import (
+    FUSION_ORDER,
+    GateFn,
+    MethodOutput,
+    StreamOutputs,
+    apply_method,
+    stream_conflict,
+)
 from uavfuse.metrics import AccCounts
 from uavfuse.records.inference import batch_records
 from uavfuse.records.paired import PairedFrames, pair_sequence_batch
 from uavfuse.streaming.inputs import PairedInput
 from uavfuse.streaming.reader import PairedBatch, paired_batches
 from uavfuse.streaming.threads import prefetch
+
+REPORTED = 0.5  # the θ at which a detect-track output's emitted frames are its reported ones
 
 
 @dataclass(frozen=True)
@@ -51,8 +65,9 @@ class Rule:
 
 class BatchDecisions(NamedTuple):
     """One batch decided: the batch itself, its paired records, the method's output, ``emitted`` bool [B],
-    ``conflict`` float64 [B] (C between the visible and infrared opinions; NaN with one stream) and, when
-    the input is labelled, the batch's Acc counts (they add up over batches), else None."""
+    ``conflict`` float64 [B] (C between the visible and infrared opinions; NaN with one stream), when the
+    input is labelled the batch's Acc counts (they add up over batches, else None) and, with detect-track,
+    ``track`` bool [B] (the frame was decided in TRACK; else None)."""
 
     batch: PairedBatch
     paired: PairedFrames
@@ -60,6 +75,7 @@ class BatchDecisions(NamedTuple):
     emitted: np.ndarray
     conflict: np.ndarray
     acc: AccCounts | None
+    track: np.ndarray | None = None
 
 
 class ForwardClock:
@@ -119,23 +135,43 @@ class StreamingDetector:
             for m, model in self.models.items()
         }
 
-    def decide_batch(self, batch: PairedBatch, source: PairedInput, rule: Rule) -> BatchDecisions:
-        """One batch of ``source`` decided under ``rule``."""
+    def decide_batch(
+        self, batch: PairedBatch, source: PairedInput, rule: Rule, tracking: DetectTrack | None = None
+    ) -> BatchDecisions:
+        """One batch of ``source`` decided under ``rule``, or frame by frame by ``tracking`` (detect-track
+        of the same method; its reported frames are the emitted ones)."""
+        track = None
         with torch.inference_mode():
             paired = pair_sequence_batch(source.name, self.records(batch))
-            gate = rule.gate if rule.method == "gated" else None
-            out = apply_method(rule.method, paired, lam=rule.lam, encoding=rule.encoding, gate=gate)
-        emitted = out.emitted(rule.theta)
+            if tracking is None:
+                gate = rule.gate if rule.method == "gated" else None
+                out = apply_method(rule.method, paired, lam=rule.lam, encoding=rule.encoding, gate=gate)
+                theta = rule.theta
+            else:
+                streams = {m: StreamOutputs.of(s) for m, s in paired.streams.items()}
+                outcomes = [
+                    tracking.step(
+                        {m: frame_outputs(o, i) for m, o in streams.items()},
+                        {m: batch.originals[m][i] for m in streams},
+                    )
+                    for i in range(paired.num_frames)
+                ]
+                out, track = outcomes_output(rule.method, tracking.modalities, outcomes)
+                theta = REPORTED
+        emitted = out.emitted(theta)
         if all(m in paired.streams for m in FUSION_ORDER):
             conflict = stream_conflict(paired, rule.encoding)
         else:
             conflict = np.full(paired.num_frames, np.nan)
         acc = None
         if source.labelled:
-            acc = acc_counts(out, score_candidates(out, paired), paired, rule.theta, rule.acc_variant)
-        return BatchDecisions(batch, paired, out, emitted, conflict, acc)
+            acc = acc_counts(out, score_candidates(out, paired), paired, theta, rule.acc_variant)
+        return BatchDecisions(batch, paired, out, emitted, conflict, acc, track)
 
-    def decide(self, source: PairedInput, rule: Rule, batch_size: int) -> Iterator[BatchDecisions]:
-        """Every batch of ``batch_size`` paired frames of ``source``, decided under ``rule``."""
+    def decide(
+        self, source: PairedInput, rule: Rule, batch_size: int, tracking: DetectTrack | None = None
+    ) -> Iterator[BatchDecisions]:
+        """Every batch of ``batch_size`` paired frames of ``source``, decided under ``rule`` (or by
+        ``tracking``, :meth:`decide_batch`)."""
         for batch in prefetch(paired_batches(source, self.input_hw, batch_size), depth=2):
-            yield self.decide_batch(batch, source, rule)
+            yield self.decide_batch(batch, source, rule, tracking)

@@ -9,7 +9,8 @@ Outputs (written into a temporary folder that becomes ``out/`` only when the run
   detected), the fused ``b_uav``, ``b_bg``, ``u``, ``conflict`` (C between the visible and infrared
   opinions; null with one stream) and ``sigma2`` (σ̂² of the selected box; null when none), and
   ``streams.<modality>.{box, b_uav, b_bg, u, sigma2}``, each stream's own detection (box null, σ̂² null
-  when it detected nothing).
+  when it detected nothing); with detect-track also ``state`` (``DETECT`` or ``TRACK``: the branch that
+  decided the frame, whose fused opinion and box the frame reports).
 - ``annotated.mp4`` (unless ``video`` is off): :mod:`uavfuse.streaming.annotate` per frame, ``mp4v``.
 - ``summary.json``: frames, wall seconds, ``fps.end_to_end`` (paired frames ÷ wall time from the first
   decode to the last write) and ``fps.model`` (paired frames ÷ the time inside the networks' forward
@@ -35,6 +36,7 @@ import numpy as np
 
 from uavfuse.console import Progress
 from uavfuse.errors import DatasetError
+from uavfuse.fusion.detect_track import DetectTrack
 from uavfuse.staging import staged_dir
 from uavfuse.streaming.annotate import FusedView, StreamView, annotate, canvas_size
 from uavfuse.streaming.inputs import PairedInput
@@ -85,6 +87,7 @@ def frame_rows(decided: BatchDecisions) -> list[dict[str, Any]]:
                 "conflict": _number(decided.conflict[i]),
                 "sigma2": _number(out.sigma2[i]),
                 "streams": streams,
+                **({} if decided.track is None else {"state": "TRACK" if decided.track[i] else "DETECT"}),
             }
         )
     return rows
@@ -104,7 +107,16 @@ def _annotated(decided: BatchDecisions, rows: list[dict[str, Any]], label: str, 
             for m, s in row["streams"].items()
         }
         conflict = math.nan if row["conflict"] is None else row["conflict"]
-        fused = FusedView(label, row["b_uav"], row["b_bg"], row["u"], conflict, row["source"], row["emitted"])
+        fused = FusedView(
+            label,
+            row["b_uav"],
+            row["b_bg"],
+            row["u"],
+            conflict,
+            row["source"],
+            row["emitted"],
+            row.get("state"),
+        )
         frames.append(annotate(views, fused, size))
     return frames
 
@@ -159,9 +171,10 @@ def run_detect(
     video: bool = True,
     progress: bool = True,
     about: Mapping[str, Any] | None = None,
+    tracking: DetectTrack | None = None,
 ) -> dict[str, Any]:
-    """Stream ``source`` through ``detector`` under ``rule`` into ``out`` (module docs); returns the
-    summary that ``summary.json`` holds."""
+    """Stream ``source`` through ``detector`` under ``rule`` (or detect-track, ``tracking``) into ``out``
+    (module docs); returns the summary that ``summary.json`` holds."""
     out = Path(out).expanduser()
     started, model_started = time.perf_counter(), detector.clock.seconds
     acc = None
@@ -170,7 +183,7 @@ def run_detect(
         writer = _Writer(folder, source, tuple(detector.models), rule_label(rule), video)
         try:
             with counter, Sink(writer, depth=2) as sink:
-                for decided in detector.decide(source, rule, batch_size):
+                for decided in detector.decide(source, rule, batch_size, tracking):
                     sink.put(decided)
                     acc = decided.acc if acc is None else acc + decided.acc
                     counter.advance(len(decided.emitted))

@@ -11,7 +11,11 @@ What the command uses, all looked up read-only (it trains and evaluates nothing)
   the FINISHED MLflow run with the identity the main job gives that evaluation on these artifacts
   (:func:`uavfuse.study.evaluations.evaluated_theta`); a number is used as given. Explicit weight files
   need a number, since the study never evaluated them;
-- the gate MLP (``method=gated``): the study's gate of ``seed`` for the encoding.
+- the gate MLP (``method=gated``): the study's gate of ``seed`` for the encoding;
+- with ``tracking=peak|verify``: the detect-track study's trackers of ``seed`` (artifacts) and its
+  switching thresholds for this method (``reports/detect_track/tables/thresholds.csv``, default data):
+  the frames are then decided by detect-track (:class:`uavfuse.fusion.detect_track.DetectTrack`), the loop
+  that study runs, and ``frames.jsonl`` and the video show each frame's state.
 
 The run itself is :func:`uavfuse.streaming.run.run_detect`.
 """
@@ -23,17 +27,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 from hydra import compose
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig
 
 from uavfuse.console import say
 from uavfuse.data.stream import resolve_img_size
+from uavfuse.detect_track.study import CONFIG_STAGE
+from uavfuse.detect_track.trackers import load_tracker, train_trackers
 from uavfuse.detector import YOLOv5, load_yolov5_state_dict, resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.job import check_theta
 from uavfuse.evidential import ENCODINGS
+from uavfuse.fusion.detect_track import DetectTrack
 from uavfuse.fusion.methods import FUSION_ORDER, STREAM_METHODS, check_method, required_modalities
+from uavfuse.fusion.switching import Thresholds
 from uavfuse.streaming.inputs import PairedInput, open_sequence, open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import rule_label, run_detect
@@ -41,6 +50,7 @@ from uavfuse.study.artifacts import ArtifactStore, MissingArtifactError
 from uavfuse.study.evaluations import LAMBDA_METHODS, EvalJob, eval_config, evaluated_theta
 from uavfuse.study.streams import stream_cfg, train_seed
 from uavfuse.study.training import baseline_model, load_gate, load_stage_model, parse_settings, train_stream
+from uavfuse.tracker.runtime import VERIFICATIONS, StreamTracker
 
 OWN_METHOD = {modality: method for method, modality in STREAM_METHODS.items()}
 
@@ -110,14 +120,14 @@ def _study_store(study: DictConfig, what: str, err: MissingArtifactError) -> Con
 
 
 def detectors(cfg: DictConfig, study: DictConfig, streams: tuple[str, ...], store: ArtifactStore):
-    """``({modality: network}, {modality: where its weights are})``: the ``weights.*`` files when given for
-    every stream, else the study's evidential-stage artifacts of ``cfg.seed``."""
+    """``({modality: network}, {modality: where its weights are}, {modality: artifact} or None)``: the
+    ``weights.*`` files when given for every stream, else the study's evidential-stage artifacts of
+    ``cfg.seed``."""
     files = {m: cfg.weights.get(m) for m in streams}
     if all(files.values()):
         paths = {m: Path(files[m]).expanduser() for m in streams}
-        return {m: file_detector(study, m, str(path)) for m, path in paths.items()}, {
-            m: str(path) for m, path in paths.items()
-        }
+        models = {m: file_detector(study, m, str(path)) for m, path in paths.items()}
+        return models, {m: str(path) for m, path in paths.items()}, None
     if any(files.values()):
         raise ConfigError(f"weights: give a file for every stream the method reads ({list(streams)}) or none")
     seed = int(cfg.seed)
@@ -125,7 +135,11 @@ def detectors(cfg: DictConfig, study: DictConfig, streams: tuple[str, ...], stor
         trained = {m: train_stream(stream_cfg(study, m), m, seed, store)["evidential"] for m in streams}
     except MissingArtifactError as err:
         raise _study_store(study, f"the trained detectors of seed {seed}", err) from err
-    return {m: load_stage_model(a) for m, a in trained.items()}, {m: str(a.path) for m, a in trained.items()}
+    return (
+        {m: load_stage_model(a) for m, a in trained.items()},
+        {m: str(a.path) for m, a in trained.items()},
+        trained,
+    )
 
 
 def study_rule(cfg: DictConfig, study: DictConfig, method: str, store: ArtifactStore) -> tuple[Rule, str]:
@@ -172,7 +186,7 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
     study = study_config(cfg.study, list(cfg.study_overrides))
     store = ArtifactStore(study.paths.artifacts, read_only=True)
     streams = required_modalities(method, tuple(source.streams))
-    models, weights = detectors(cfg, study, streams, store)
+    models, weights, trained = detectors(cfg, study, streams, store)
     rule, theta_source = study_rule(cfg, study, method, store)
     device = resolve_device(cfg.device or study.trainer.accelerator)
     detector = StreamingDetector(
@@ -188,8 +202,58 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
         f"[detect] {source.name}: {source.num_frames} paired frames of {', '.join(streams)}; "
         f"{rule_label(rule)} ({theta_source}); detectors of {origin}"
     )
+    tracking = None if cfg.tracking is None else detect_track(cfg, study, rule, store, trained, device)
     about = {"study": study.study, "seed": int(cfg.seed), "weights": weights, "theta_source": theta_source}
-    about["device"] = str(device)
+    about.update(device=str(device), tracking=cfg.tracking)
+    if tracking is not None:
+        about["thresholds"] = dataclasses.asdict(tracking.switch.thresholds)
     return run_detect(
-        source, detector, rule, cfg.out, batch_size=int(cfg.batch_size), video=bool(cfg.video), about=about
+        source,
+        detector,
+        rule,
+        cfg.out,
+        batch_size=int(cfg.batch_size),
+        video=bool(cfg.video),
+        about=about,
+        tracking=tracking,
+    )
+
+
+def detect_track(
+    cfg: DictConfig, study: DictConfig, rule: Rule, store: ArtifactStore, trained, device
+) -> DetectTrack:
+    """Detect-track of ``rule.method`` with the detect-track study's trackers of ``cfg.seed`` for
+    ``cfg.tracking`` (``peak`` / ``verify``) and its thresholds calibrated on default val
+    (``<paths.reports>/detect_track/tables/thresholds.csv``)."""
+    if cfg.tracking not in VERIFICATIONS:
+        raise ConfigError(f"tracking must be null or one of {VERIFICATIONS}, got {cfg.tracking!r}")
+    if trained is None:
+        raise ConfigError(
+            "tracking= needs the study's own detectors (its trackers are built on them), not weights.*"
+        )
+    configuration, seed = f"detect_track_{cfg.tracking}", int(cfg.seed)
+    path = Path(study.paths.reports) / "detect_track" / "tables" / "thresholds.csv"
+    if not path.is_file():
+        raise ConfigError(
+            f"{path}: missing; tracking= needs the detect-track study (make run EXP=detect_track)"
+        )
+    table = pd.read_csv(path)
+    row = table[
+        (table.seed == seed)
+        & (table.data == "default")
+        & (table.method == rule.method)
+        & (table.configuration == configuration)
+    ]
+    if row.empty:
+        raise ConfigError(f"{path}: no thresholds for seed {seed}, method {rule.method}, {configuration}")
+    thresholds = Thresholds(*(float(row.iloc[0][k]) for k in ("cls_det", "loc_det", "cls_trk", "loc_trk")))
+    trackers = {}
+    for m, detector in trained.items():
+        try:
+            stage = train_trackers(study, m, seed, detector, store)[CONFIG_STAGE[configuration]]
+        except MissingArtifactError as err:
+            raise _study_store(study, f"the detect-track trackers of seed {seed}", err) from err
+        trackers[m] = StreamTracker(load_tracker(stage, detector), device, cfg.tracking)
+    return DetectTrack(
+        rule.method, thresholds, trackers, lam=rule.lam, encoding=rule.encoding, gate=rule.gate
     )

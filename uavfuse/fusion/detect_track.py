@@ -26,7 +26,7 @@ from typing import NamedTuple, Protocol
 import numpy as np
 import torch
 
-from uavfuse.fusion.methods import Decisions, GateFn, StreamOutputs, decide, method_modalities
+from uavfuse.fusion.methods import Decisions, GateFn, MethodOutput, StreamOutputs, decide, method_modalities
 from uavfuse.fusion.switching import DETECT, TRACK, Signal, Switcher, Thresholds
 from uavfuse.tracker.runtime import TrackedBox
 
@@ -142,3 +142,34 @@ class DetectTrack:
             for m in self.started:
                 self.trackers[m].start(frames[m], detections[m].box[0].numpy())
         return _outcome(DETECT, step.reported, detected)
+
+
+def frame_outputs(outputs: StreamOutputs, i: int) -> StreamOutputs:
+    """Frame ``i`` of a stream's per-frame outputs (tensors over N frames) as outputs of one frame."""
+    return StreamOutputs(*(t[i : i + 1] for t in outputs))
+
+
+def outcomes_output(
+    method: str, modalities: tuple[str, ...], outcomes: list[FrameOutcome]
+) -> tuple[MethodOutput, np.ndarray]:
+    """Frames decided by detect-track as a :class:`~uavfuse.fusion.methods.MethodOutput` (the deciding
+    branch's fused opinion, DMS source, box and σ̂²; gate signal 0 where a box was reported and 1 elsewhere,
+    so ``emitted(0.5)`` is the reported set, scored by the evaluation's code) and bool [N], TRACK-decided."""
+    reported = np.array([o.reported for o in outcomes])
+    belief = np.array([[o.b_uav, o.b_bg] for o in outcomes])
+    u = np.array([o.u for o in outcomes])
+    source = np.array(
+        [-1 if o.source is None else modalities.index(o.source) for o in outcomes], dtype=np.int64
+    )
+    output = MethodOutput(
+        method=method,
+        modalities=modalities,
+        belief=belief,
+        uncertainty=u,
+        gate_signal=np.where(reported, 0.0, 1.0),
+        score=belief[:, 0] + u / 2,
+        source=source,
+        box=np.stack([o.box for o in outcomes]),
+        sigma2=np.array([o.sigma2 for o in outcomes]),
+    )
+    return output, np.array([o.state == TRACK for o in outcomes])
