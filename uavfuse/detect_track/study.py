@@ -1,7 +1,7 @@
 """The detect-track study (``task: detect_track``, ``make run EXP=detect_track``): the study's appendix
 system, and the experiment that separates its two explanations for detect-track not helping.
 
-Steps, per seed (``detect_track.workers`` processes side by side):
+Steps, per seed (and per seed and data set for 3.; ``detect_track.workers`` processes side by side):
 
 1. the main job's detectors, clean records and θ_cls, read-only (a missing one says to run the main job);
 2. per stream: the ``reappearance`` data's records (the main job's detector on the synthetic preset with
@@ -137,79 +137,76 @@ def _samples(frames) -> dict[str, np.ndarray]:
     }
 
 
-def _seed_task(cfg: dict, seed: int, roots: dict[str, str], streams: dict[str, dict]) -> dict[str, Any]:
-    """Every data set, method and configuration of one seed (a worker): rows, thresholds, samples."""
+def _evaluation_task(
+    cfg: dict, seed: int, data: str, roots: dict[str, str], streams: dict[str, dict]
+) -> dict:
+    """Every method and configuration of one seed on one data set (a worker): rows, thresholds, and for
+    the first seed on the default data the histogram samples and the sensitivity table."""
     cfg = OmegaConf.create(cfg)
     dt = cfg.detect_track
     variant = str(cfg.eval.acc_variant)
     weights, main_records = _main_job(cfg, seed)
     methods = list(dt.methods)
     tracking = [c for c in dt.configurations if c in TRACKING]
-    paired = {"default": _paired(main_records)}
-    for data in dt.data:
-        if data != "default":
-            paired[data] = _paired({s: {m: streams[m]["records"][s] for m in FUSION_ORDER} for s in SPLITS})
-    val = paired["default"]["val"]
+    default = _paired(main_records)
+    if data == "default":
+        paired = default
+    else:
+        paired = _paired({s: {m: streams[m]["records"][s] for m in FUSION_ORDER} for s in SPLITS})
     thetas = {}
-    for method in methods:
-        out = apply_method(method, val)
-        thetas[method] = calibrate_theta(out, score_candidates(out, val), val, variant)[0]
+    for method in methods:  # the main job's output gate: θ_cls calibrated on the default val split
+        out = apply_method(method, default["val"])
+        thetas[method] = calibrate_theta(out, score_candidates(out, default["val"]), default["val"], variant)[
+            0
+        ]
     nets = {
         c: {m: load_tracker(streams[m]["trackers"][CONFIG_STAGE[c]], weights[m]) for m in FUSION_ORDER}
         for c in tracking
     }
-    rows, thresholds, samples, sensitivity = [], [], {}, []
-    for data in dt.data:
-        datasets = {s: AntiUAVDataset(Path(roots[data]), s) for s in SPLITS}
-        if "detect" in dt.configurations:
-            rows += [{**r, "data": data} for r in _detect_rows(paired[data], thetas, variant)]
-        start = [Run(m, c, permissive(thetas[m])) for m in methods for c in tracking]
-        calibration = run_split(datasets["val"], paired[data]["val"], start, nets)
-        runs = []
-        for run in start:
-            calibrated = calibrated_thresholds(calibration[run], run.thresholds)
-            runs.append(Run(run.method, run.configuration, calibrated))
-            thresholds.append(
-                {"seed": seed, "data": data, "method": run.method, "configuration": run.configuration}
-                | dataclasses.asdict(calibrated)
-            )
-            if seed == int(cfg.seeds[0]) and data == "default":
-                samples[(run.configuration, run.method)] = _samples(calibration[run])
-        tested = run_split(datasets["test"], paired[data]["test"], runs, nets)
-        for run in runs:
-            metrics = run_metrics(tested[run], paired[data]["test"], variant)
-            rows += [
+    first = seed == int(cfg.seeds[0]) and data == "default"
+    datasets = {s: AntiUAVDataset(Path(roots[data]), s) for s in SPLITS}
+    rows = _detect_rows(paired, thetas, variant) if "detect" in dt.configurations else []
+    start = [Run(m, c, permissive(thetas[m])) for m in methods for c in tracking]
+    calibration = run_split(datasets["val"], paired["val"], start, nets)
+    runs, thresholds, samples = [], [], {}
+    for run in start:
+        calibrated = calibrated_thresholds(calibration[run], run.thresholds)
+        runs.append(Run(run.method, run.configuration, calibrated))
+        thresholds.append(
+            {"seed": seed, "data": data, "method": run.method, "configuration": run.configuration}
+            | dataclasses.asdict(calibrated)
+        )
+        if first:
+            samples[(run.configuration, run.method)] = _samples(calibration[run])
+    tested = run_split(datasets["test"], paired["test"], runs, nets)
+    for run in runs:
+        metrics = run_metrics(tested[run], paired["test"], variant)
+        rows += [
+            {"configuration": run.configuration, "method": run.method, "metric": k, "value": v}
+            for k, v in metrics.items()
+        ]
+    sensitivity = []
+    if first and "dbf" in methods:
+        grid = [
+            (run.configuration, name, offset, t)
+            for run in runs
+            if run.method == "dbf" and run.configuration == SENSITIVITY_CONFIGURATION
+            for name, offset, t in sensitivity_grid(run.thresholds)
+        ]
+        probe = [Run("dbf", c, t) for c, _, _, t in grid]
+        probed = run_split(datasets["val"], paired["val"], list(dict.fromkeys(probe)), nets)
+        for (config, name, offset, t), run in zip(grid, probe, strict=True):
+            sensitivity.append(
                 {
-                    "configuration": run.configuration,
-                    "data": data,
-                    "method": run.method,
-                    "metric": k,
-                    "value": v,
+                    "configuration": config,
+                    "threshold": name,
+                    "offset": offset,
+                    "value": getattr(t, name) if name != "all" else np.nan,
+                    "val_acc": run_metrics(probed[run], paired["val"], variant)["acc"],
                 }
-                for k, v in metrics.items()
-            ]
-        if seed == int(cfg.seeds[0]) and data == "default" and "dbf" in methods:
-            grid = [
-                (run.configuration, name, offset, t)
-                for run in runs
-                if run.method == "dbf" and run.configuration == SENSITIVITY_CONFIGURATION
-                for name, offset, t in sensitivity_grid(run.thresholds)
-            ]
-            probe = [Run("dbf", c, t) for c, _, _, t in grid]
-            probed = run_split(datasets["val"], paired[data]["val"], list(dict.fromkeys(probe)), nets)
-            for (config, name, offset, t), run in zip(grid, probe, strict=True):
-                acc = run_metrics(probed[run], paired[data]["val"], variant)["acc"]
-                sensitivity.append(
-                    {
-                        "configuration": config,
-                        "threshold": name,
-                        "offset": offset,
-                        "value": getattr(t, name) if name != "all" else np.nan,
-                        "val_acc": acc,
-                    }
-                )
+            )
     return {
-        "rows": [{**r, "seed": seed, "split": "test"} for r in rows],
+        "rows": [{**r, "seed": seed, "data": data, "split": "test"} for r in rows],
         "thresholds": thresholds,
         "samples": samples,
         "sensitivity": sensitivity,
@@ -262,10 +259,11 @@ def run_detect_track(cfg: DictConfig) -> DetectTrackResult:
     streams = {seed: {} for seed in seeds}
     for (_, seed, m, _), result in zip(tasks, built, strict=True):
         streams[seed][m] = result
-    line = ProgressLine("detect-track", "evaluate", len(seeds), "seeds", min_seconds=20.0)
+    jobs = [(resolved, seed, data, roots, streams[seed]) for seed in seeds for data in dt.data]
+    line = ProgressLine("detect-track", "evaluate", len(jobs), "(seed, data) pairs", min_seconds=20.0)
     line.start()
-    results = _run(_seed_task, [(resolved, seed, roots, streams[seed]) for seed in seeds], workers, line)
-    line.finish(len(seeds))
+    results = _run(_evaluation_task, jobs, workers, line)
+    line.finish(len(jobs))
     rows = pd.DataFrame([r for res in results for r in res["rows"]])
     tidy = report.tidy_rows(rows)
     out = Path(dt.out)
@@ -283,7 +281,8 @@ def run_detect_track(cfg: DictConfig) -> DetectTrackResult:
         pd.DataFrame([s for res in results for s in res["sensitivity"]]).to_csv(
             tmp / "tables" / "sensitivity.csv", index=False
         )
-        for (config, method), samples in results[0]["samples"].items():
+        samples_of = next(res["samples"] for res in results if res["samples"])
+        for (config, method), samples in samples_of.items():
             title = (
                 f"{config}, {report.DISPLAY.get(method, method)}: switching signals on val (seed {seeds[0]})"
             )
