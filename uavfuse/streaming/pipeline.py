@@ -52,11 +52,12 @@ REPORTED = 0.5  # the θ at which a detect-track output's emitted frames are its
 
 @dataclass(frozen=True)
 class Rule:
-    """How a paired frame is decided: the method, its λ and opinion encoding, θ_cls, the gate MLP (for
-    ``gated``) and the Acc variant."""
+    """How a paired frame is decided: the method, its λ and opinion encoding, θ_cls (None only under
+    detect-track, whose thresholds replace the output gate), the gate MLP (for ``gated``) and the Acc
+    variant."""
 
     method: str
-    theta: float
+    theta: float | None
     lam: float = 1.0
     encoding: str = "vacuous"
     gate: GateFn | None = None

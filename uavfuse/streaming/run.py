@@ -158,7 +158,8 @@ def rule_label(rule: Rule) -> str:
     """The rule as the header line names it, in ASCII (OpenCV's fonts have no Greek), e.g.
     ``dbf lambda=1 vacuous theta=0.35``."""
     lam = f" lambda={rule.lam:g}" if rule.method in ("dbf", "dbf_doc") else ""
-    return f"{rule.method}{lam} {rule.encoding} theta={rule.theta:g}"
+    theta = "" if rule.theta is None else f" theta={rule.theta:g}"
+    return f"{rule.method}{lam} {rule.encoding}{theta}"
 
 
 def run_detect(

@@ -23,6 +23,7 @@ The run itself is :func:`uavfuse.streaming.run.run_detect`.
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 from typing import Any
 
@@ -147,6 +148,8 @@ def study_rule(cfg: DictConfig, study: DictConfig, method: str, store: ArtifactS
     the ``gated`` method's gate need the study's own detectors (no ``weights.*`` files)."""
     theta, seed = check_theta(cfg.theta_cls), int(cfg.seed)
     gate, source = None, "given"
+    if theta is None and cfg.tracking is not None:  # detect-track's thresholds replace the output gate
+        theta, source = math.nan, "not used (detect-track decides)"
     if method == "gated" or theta is None:
         if any(cfg.weights.get(m) for m in ("visible", "infrared")):
             raise ConfigError(
@@ -171,8 +174,8 @@ def study_rule(cfg: DictConfig, study: DictConfig, method: str, store: ArtifactS
                 )
             theta, run_id = found
             source = f"mlflow run {run_id}"
-    rule = Rule(method, float(theta), float(cfg.lam), cfg.encoding, gate, eval_config(study).acc_variant)
-    return rule, source
+    theta = None if math.isnan(theta) else float(theta)
+    return Rule(method, theta, float(cfg.lam), cfg.encoding, gate, eval_config(study).acc_variant), source
 
 
 def detect(cfg: DictConfig) -> dict[str, Any]:
