@@ -85,7 +85,7 @@ def detect_track_table(tidy: pd.DataFrame, notes: tuple[str, ...] = ()) -> Table
     )
 
 
-SIGNALS = (("b_uav", r"$b_{fused}(uav)$"), ("sigma2", r"$\hat{\sigma}^2_{best}$"), ("u", r"$u_{fused}$"))  # mathtext
+SIGNALS = (("b_uav", r"$b_{fused}(uav)$"), ("sigma2", r"$\hat{\sigma}^2_{best}$"), ("u", r"$u_{fused}$"))
 
 
 def histogram_figure(samples: Mapping[str, np.ndarray], title: str, path: Path) -> Path:
