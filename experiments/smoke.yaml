@@ -34,6 +34,7 @@ detect_track:              # `task=detect_track` on the smoke study: every stage
   gaussian: {max_steps: 2, batch_size: 4}
   evidential: {max_steps: 2, batch_size: 4}
   verify: {max_steps: 2, batch_size: 4}
+  workers: 1               # tiny work: spawning workers would cost more than it saves
 
 # `uavfuse -m experiment=smoke` (and `make sweep EXP=smoke`): 2 seeds x 2 methods x 2 λ jobs.
 hydra:

@@ -31,7 +31,7 @@ def test_the_default_method_fuses_two_streams_and_runs_one_on_its_own():
 
 
 def test_an_unknown_study_and_mixed_inputs_are_errors(smoke, tmp_path):
-    with pytest.raises(ConfigError, match="study=nope: no such study"):
+    with pytest.raises(ConfigError, match=r"study=nope: .*experiment/nope.*the studies: default, "):
         study_config("nope", [])  # composed inside the smoke fixture's Hydra context
     cfg = OmegaConf.create({"sequence": str(tmp_path), "visible": "a.mp4", "infrared": None})
     with pytest.raises(ConfigError, match="either sequence=<folder> or visible=/infrared="):
