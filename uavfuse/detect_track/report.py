@@ -37,6 +37,10 @@ TOL = 0.005
 COLUMNS = ["configuration", "data", "method", "split", "metric", "mean", "std", "n"]
 
 
+def _name(method: str) -> str:
+    return DISPLAY.get(method, method)
+
+
 def tidy_rows(rows: pd.DataFrame) -> pd.DataFrame:
     """Per-seed rows (``seed, configuration, data, method, split, metric, value``) → the tidy table."""
     keys = ["configuration", "data", "method", "split", "metric"]
@@ -47,10 +51,10 @@ def tidy_rows(rows: pd.DataFrame) -> pd.DataFrame:
 
 def detect_track_table(tidy: pd.DataFrame, notes: tuple[str, ...] = ()) -> Table:
     """Table detect_track (module docs)."""
-    methods = [m for m in DISPLAY if m in set(tidy.method)]
+    methods = list(dict.fromkeys(tidy.method))
     labels = {"acc": "Acc", "miou": "mIoU", "track_share": "TRACK share", "switches_per_100": "switches/100"}
     columns = [Column("Configuration", "Configuration", "l")]
-    columns += [Column(DISPLAY[m], DISPLAY[m], group=labels[k]) for k in METRICS for m in methods]
+    columns += [Column(_name(m), _name(m), group=labels[k]) for k in METRICS for m in methods]
     stats = {
         (r.data, r.configuration, r.method, r.metric): Stat(r.mean, r.std, int(r.n))
         for r in tidy.itertuples()
@@ -164,7 +168,7 @@ def findings(rows: pd.DataFrame, about: Mapping[str, str], methods: Sequence[str
             for config in ("detect_track_peak", "detect_track_verify"):
                 parts.append(
                     _line(
-                        f"{data}, {DISPLAY[m]}: {config} − detect",
+                        f"{data}, {_name(m)}: {config} − detect",
                         _differences(rows, data, m, config, "detect"),
                     )
                 )
@@ -174,7 +178,7 @@ def findings(rows: pd.DataFrame, about: Mapping[str, str], methods: Sequence[str
         for m in methods:
             diffs = _differences(rows, data, m, "detect_track_verify", "detect_track_peak")
             supported1.append(verdict(diffs) == "higher")
-            parts.append(_line(f"{data}, {DISPLAY[m]}: verify − peak", diffs))
+            parts.append(_line(f"{data}, {_name(m)}: verify − peak", diffs))
     parts += ["", "## Explanation 2: too few absence–reappearance events", ""]
     supported2 = []
     if {"default", "reappearance"} <= set(datas):
@@ -186,7 +190,7 @@ def findings(rows: pd.DataFrame, about: Mapping[str, str], methods: Sequence[str
                 diffs = gain_re[:n] - gain_de[:n]
                 supported2.append(verdict(diffs) == "higher")
                 parts.append(
-                    _line(f"{DISPLAY[m]}, {config}: gain over detect on reappearance − on default", diffs)
+                    _line(f"{_name(m)}, {config}: gain over detect on reappearance − on default", diffs)
                 )
     else:
         parts.append("- needs both data sets (default and reappearance)")

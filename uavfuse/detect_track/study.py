@@ -281,7 +281,7 @@ def run_detect_track(cfg: DictConfig) -> DetectTrackResult:
         pd.DataFrame([s for res in results for s in res["sensitivity"]]).to_csv(
             tmp / "tables" / "sensitivity.csv", index=False
         )
-        samples_of = next(res["samples"] for res in results if res["samples"])
+        samples_of = next((res["samples"] for res in results if res["samples"]), {})
         for (config, method), samples in samples_of.items():
             title = (
                 f"{config}, {report.DISPLAY.get(method, method)}: switching signals on val (seed {seeds[0]})"
