@@ -8,6 +8,7 @@ import pytest
 
 from uavfuse.detect_track.evaluate import RunFrames, calibrated_thresholds, permissive, run_metrics
 from uavfuse.detect_track.report import detect_track_table, findings, tidy_rows, verdict
+from uavfuse.evaluation.scoring import Scored
 from uavfuse.fusion.methods import MethodOutput
 from uavfuse.fusion.switching import Thresholds
 from uavfuse.records.paired import PairedFrames, StreamFrames
@@ -44,7 +45,8 @@ def _frames(track, reported, u, sigma2, iou_ok):
         box=box,
         sigma2=np.asarray(sigma2, float),
     )
-    return RunFrames(np.asarray(track), out, np.where(iou_ok, 1.0, 0.0))
+    ok = np.asarray(iou_ok)
+    return RunFrames(np.asarray(track), out, Scored(np.ones(n, bool), ok, np.where(ok, 1.0, 0.0)))
 
 
 def test_thresholds_are_the_95th_percentiles_of_successful_starts_and_maintained_frames():

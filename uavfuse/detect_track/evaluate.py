@@ -29,7 +29,7 @@ import torch
 
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.errors import ConfigError
-from uavfuse.evaluation.scoring import score_candidates, split_metrics
+from uavfuse.evaluation.scoring import Scored, score_candidates, split_metrics
 from uavfuse.fusion.detect_track import DetectTrack, frame_outputs, outcomes_output
 from uavfuse.fusion.methods import MethodOutput, StreamOutputs, method_modalities
 from uavfuse.fusion.switching import PERCENTILE, Thresholds
@@ -53,11 +53,12 @@ class Run:
 @dataclass(frozen=True)
 class RunFrames:
     """A run's per-frame results over a split's paired frames: ``state`` (True: TRACK), the method's
-    ``output`` and each frame's ``iou`` with its source stream's ground truth (0 without a box)."""
+    ``output`` and its ground truth under the evaluation's protocol (``scored``: each frame's IoU with its
+    source stream's ground truth, 0 without a box)."""
 
     track: np.ndarray
     output: MethodOutput
-    iou: np.ndarray
+    scored: Scored
 
 
 def run_split(
@@ -101,13 +102,12 @@ def _run_frames(run: Run, outcomes: list, paired: PairedFrames) -> RunFrames:
     output, track = outcomes_output(
         run.method, method_modalities(run.method, tuple(paired.streams)), outcomes
     )
-    return RunFrames(track, output, score_candidates(output, paired).iou)
+    return RunFrames(track, output, score_candidates(output, paired))
 
 
 def run_metrics(frames: RunFrames, paired: PairedFrames, variant: str) -> dict[str, float]:
     """``acc``, ``miou``, ``track_share`` and ``switches_per_100`` of a run (module docs)."""
-    scored = score_candidates(frames.output, paired)
-    metrics = split_metrics(frames.output, scored, paired, 0.5, variant)
+    metrics = split_metrics(frames.output, frames.scored, paired, 0.5, variant)
     same_sequence = paired.sequence_id[1:] == paired.sequence_id[:-1]
     switches = int((frames.track[1:] != frames.track[:-1])[same_sequence].sum())
     return {
@@ -126,7 +126,7 @@ def permissive(theta_cls: float) -> Thresholds:
 def calibrated_thresholds(frames: RunFrames, start: Thresholds) -> Thresholds:
     """The thresholds from a calibration pass run at ``start`` (module docs)."""
     out = frames.output
-    success = frames.iou >= SUCCESS_IOU
+    success = frames.scored.iou >= SUCCESS_IOU
     started = ~frames.track & out.emitted(0.5) & success
     maintained = frames.track & success
 

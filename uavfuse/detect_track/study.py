@@ -37,6 +37,7 @@ from uavfuse.data.synth import generate_dataset
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.detect_track import report
 from uavfuse.detect_track.evaluate import (
+    SUCCESS_IOU,
     Run,
     calibrated_thresholds,
     permissive,
@@ -129,7 +130,7 @@ def _samples(frames) -> dict[str, np.ndarray]:
     out = frames.output
     return {
         "track": frames.track,
-        "success": frames.iou >= 1e-5,
+        "success": frames.scored.iou >= SUCCESS_IOU,
         "has_box": out.has_box,
         "b_uav": out.belief[:, 0],
         "sigma2": out.sigma2,

@@ -23,7 +23,6 @@ The run itself is :func:`uavfuse.streaming.run.run_detect`.
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Any
 
@@ -148,9 +147,10 @@ def study_rule(cfg: DictConfig, study: DictConfig, method: str, store: ArtifactS
     the ``gated`` method's gate need the study's own detectors (no ``weights.*`` files)."""
     theta, seed = check_theta(cfg.theta_cls), int(cfg.seed)
     gate, source = None, "given"
-    if theta is None and cfg.tracking is not None:  # detect-track's thresholds replace the output gate
-        theta, source = math.nan, "not used (detect-track decides)"
-    if method == "gated" or theta is None:
+    look_up = theta is None and cfg.tracking is None  # detect-track's thresholds replace the output gate
+    if theta is None and not look_up:
+        source = "not used (detect-track decides)"
+    if method == "gated" or look_up:
         if any(cfg.weights.get(m) for m in ("visible", "infrared")):
             raise ConfigError(
                 "with weights.* files pass theta_cls=<number> and a method other than gated: the study's "
@@ -163,7 +163,7 @@ def study_rule(cfg: DictConfig, study: DictConfig, method: str, store: ArtifactS
             raise _study_store(study, f"the records and gate of seed {seed}", err) from err
         if method == "gated":
             gate = load_gate(seed_artifacts.gate(cfg.encoding))
-        if theta is None:
+        if look_up:
             lam = float(cfg.lam) if method in LAMBDA_METHODS else float(eval_config(study).default_lambda)
             found = evaluated_theta(study, EvalJob(seed, method, lam, cfg.encoding), seed_artifacts)
             if found is None:
@@ -174,7 +174,7 @@ def study_rule(cfg: DictConfig, study: DictConfig, method: str, store: ArtifactS
                 )
             theta, run_id = found
             source = f"mlflow run {run_id}"
-    theta = None if math.isnan(theta) else float(theta)
+    theta = None if theta is None else float(theta)
     return Rule(method, theta, float(cfg.lam), cfg.encoding, gate, eval_config(study).acc_variant), source
 
 

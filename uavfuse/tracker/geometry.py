@@ -18,7 +18,6 @@ Boxes are ``[x1, y1, x2, y2]`` unless named ``xywh``; crop pixels unless named f
 from __future__ import annotations
 
 import functools
-import math
 from typing import NamedTuple
 
 import cv2
@@ -34,10 +33,10 @@ PENALTY_K = 0.04
 WINDOW_INFLUENCE = 0.44
 
 
-def context_side(w: float, h: float) -> float:
-    """SiamFC's template side with context, in the frame's pixels."""
+def context_side(w, h):
+    """SiamFC's template side with context, in the box's pixels (floats, arrays or tensors alike)."""
     p = (w + h) / 2
-    return math.sqrt((w + p) * (h + p))
+    return ((w + p) * (h + p)) ** 0.5
 
 
 def crop(frame: np.ndarray, center: tuple[float, float], side: float, size: int) -> np.ndarray:
@@ -102,9 +101,7 @@ def pick_peak(cls: Tensor, cen: Tensor, ltrb: Tensor, previous_wh: Tensor) -> Pe
     boxes = torch.cat([centers - ltrb[..., :2], centers + ltrb[..., 2:]], dim=-1)
     w, h = boxes[..., 2] - boxes[..., 0], boxes[..., 3] - boxes[..., 1]
     pw, ph = previous_wh[:, :1], previous_wh[:, 1:]
-    side = torch.sqrt((w + (w + h) / 2) * (h + (w + h) / 2))
-    previous_side = torch.sqrt((pw + (pw + ph) / 2) * (ph + (pw + ph) / 2))
-    change = _change((w / h.clamp_min(1e-6)) / (pw / ph)) * _change(side / previous_side)
+    change = _change((w / h.clamp_min(1e-6)) / (pw / ph)) * _change(context_side(w, h) / context_side(pw, ph))
     penalty = torch.exp(-(change - 1.0) * PENALTY_K)
     score = (torch.sigmoid(cls) * torch.sigmoid(cen)).flatten(1)
     window = cosine_window(r).to(score.device).flatten()

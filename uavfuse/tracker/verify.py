@@ -24,6 +24,7 @@ from torch import Tensor, nn
 
 from uavfuse.detector.model import EVIDENCE_ACTIVATIONS
 from uavfuse.errors import ConfigError
+from uavfuse.tracker.geometry import context_side
 
 VERIFY = 32
 DRIFT = 1.5
@@ -36,8 +37,7 @@ def box_crops(images: Tensor, boxes: Tensor, size: int = VERIFY) -> Tensor:
     mean colour) → [B, 3, size, size]."""
     batch, _, height, width = images.shape
     w, h = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
-    p = (w + h) / 2
-    side = torch.sqrt((w + p) * (h + p))
+    side = context_side(w, h)
     cx, cy = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2
     steps = (torch.arange(size, device=images.device, dtype=images.dtype) + 0.5) / size - 0.5  # [size]
     xs = cx[:, None] + steps[None] * side[:, None]  # pixel x of each output column
