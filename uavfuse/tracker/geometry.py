@@ -18,6 +18,7 @@ Boxes are ``[x1, y1, x2, y2]`` unless named ``xywh``; crop pixels unless named f
 from __future__ import annotations
 
 import functools
+import math
 from typing import NamedTuple
 
 import cv2
@@ -34,9 +35,10 @@ WINDOW_INFLUENCE = 0.44
 
 
 def context_side(w, h):
-    """SiamFC's template side with context, in the box's pixels (floats, arrays or tensors alike)."""
+    """SiamFC's template side with context, in the box's pixels (floats or tensors)."""
     p = (w + h) / 2
-    return ((w + p) * (h + p)) ** 0.5
+    root = torch.sqrt if isinstance(w, Tensor) else math.sqrt  # correctly rounded, unlike ** 0.5
+    return root((w + p) * (h + p))
 
 
 def crop(frame: np.ndarray, center: tuple[float, float], side: float, size: int) -> np.ndarray:
