@@ -3,6 +3,7 @@
 import numpy as np
 import pandas as pd
 
+from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import COLUMNS, validate_records
 
 
@@ -27,6 +28,15 @@ def make_records(rows, sequence="seq"):
             row.update(var_x=1.0, var_y=1.0, var_w=1.0, var_h=1.0)
         table.append(row)
     return validate_records(pd.DataFrame(table), "hand-made")
+
+
+def theta_frames(fp_uncertainty):
+    """Paired frames with an interior θ_cls optimum: an IR true detection at u = 0.32, then an IR false
+    positive on an absent frame at u = ``fp_uncertainty`` (RGB detects nothing). ``ir``'s Acc is 0.3 for
+    θ ≤ 0.32 (a miss: 0.5 − 0.2 penalty), 1 for θ in (0.32, fp_uncertainty], 0.5 above."""
+    fp_belief = 1.0 - 0.08 - fp_uncertainty
+    ir = make_records([(GT, (GT, 0.6, 0.08, 0.02, 0.9)), (None, (GT, fp_belief, 0.08, 0.02, 0.9))])
+    return pair_records({"infrared": ir, "visible": make_records([(GT, None), (None, None)])})
 
 
 GT = (10.0, 10.0, 10.0, 10.0)

@@ -1,9 +1,11 @@
 """evaluate_method on hand-made records, and its MLflow child run with identity-based skipping."""
 
+import itertools
+
 import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
-from record_factory import GT, SHIFT, make_records
+from record_factory import GT, SHIFT, make_records, theta_frames
 
 from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evaluation import evaluate_method, evaluate_records
@@ -47,7 +49,6 @@ def splits():
 
 def test_evaluate_method_calibrates_on_val_and_reports_every_split(splits):
     ev = evaluate_method(splits, "dbf")
-    assert ev.metrics["val/theta_cls"] == ev.metrics["test/theta_cls"]
     # frame 3 is present but neither stream detects: one miss of three present frames
     expected_acc = (1 + 1 + 1 + 0) / 4 - 0.2 * (1 / 3) ** 0.3
     assert ev.metrics["test/acc"] == pytest.approx(expected_acc)
@@ -251,9 +252,28 @@ def test_attribute_breakdown_has_an_all_row(splits):
     assert table.loc["ALL", "acc"] == pytest.approx(table.loc["TC", "acc"])
 
 
+def test_theta_is_calibrated_on_val_and_applied_unchanged_on_test():
+    # val: Acc 1 for θ in 0.35..0.60 (largest tied: 0.60); test's own optimum would be 0.35..0.40
+    val, test = theta_frames(0.62), theta_frames(0.42)
+    ev = evaluate_method({"val": val, "test": test}, "ir")
+    assert ev.metrics["val/theta_cls"] == ev.metrics["test/theta_cls"] == pytest.approx(0.60)
+    assert ev.metrics["val/acc"] == pytest.approx(1.0)
+    assert ev.metrics["test/acc"] == pytest.approx(0.5)  # the FP at u = 0.42 < 0.60 is emitted
+    on_test = evaluate_method({"val": test, "test": test}, "ir")  # calibrated where it is scored
+    assert on_test.metrics["test/theta_cls"] == pytest.approx(0.40) and on_test.metrics["test/acc"] == 1.0
+    # the θ sweep on val: no frame emitted (miss, penalty 0.2), the TP only, then the TP and the FP
+    curve = ev.tables["curves/theta_sweep_val"].set_index("theta")["acc"]
+    expected = np.where(curve.index < 0.32, 0.5 - 0.2, np.where(curve.index < 0.62, 1.0, 0.5))
+    np.testing.assert_allclose(curve.to_numpy(), expected)
+
+
 def test_fps_adds_the_streams_and_the_fusion(splits):
+    """A clock that advances 0.004 s per read: each split's fusion takes exactly 0.004 s (4 frames)."""
     seconds = {s: {"infrared": 0.01, "visible": 0.02} for s in splits}
-    ir = evaluate_method(splits, "ir", stream_seconds=seconds).metrics["val/fps"]
-    dbf = evaluate_method(splits, "dbf", stream_seconds=seconds).metrics["val/fps"]
-    assert 0 < ir < 100 and ir == pytest.approx(100, rel=0.05)  # fusion time is tiny beside 10 ms
-    assert dbf < 1 / 0.03 and dbf == pytest.approx(1 / 0.03, rel=0.05)
+
+    def fps(method):
+        clock = itertools.count(0.0, 0.004).__next__
+        return evaluate_method(splits, method, stream_seconds=seconds, clock=clock).metrics["val/fps"]
+
+    assert fps("ir") == pytest.approx(1 / (0.01 + 0.001), rel=1e-12)  # IR only, plus the fusion
+    assert fps("dbf") == pytest.approx(1 / (0.01 + 0.02 + 0.001), rel=1e-12)  # both streams

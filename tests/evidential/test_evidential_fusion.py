@@ -1,5 +1,8 @@
 """Fusion operators: hand-computed values, exact edge cases, properties, gradients."""
 
+import math
+from fractions import Fraction as F
+
 import pytest
 import torch
 from hypothesis import given, settings
@@ -61,18 +64,35 @@ def test_conflict_keeps_tiny_values():
     assert float(conflict(a, b)) == pytest.approx(0.99 * 2e-9 + 1e-9 * 0.98, rel=1e-5)
 
 
+def abf_reference(opinions):
+    """DESIGN's N-source ABF on (b_uav, b_bg, u) tuples of floats or Fractions (no dogmatic source):
+    b = Σᵢ bᵢ Πⱼ≠ᵢ uⱼ / Σᵢ Πⱼ≠ᵢ uⱼ, u = N Πⱼ uⱼ / Σᵢ Πⱼ≠ᵢ uⱼ; written here apart from the package."""
+    excl = [math.prod(o[2] for j, o in enumerate(opinions) if j != i) for i in range(len(opinions))]
+    total = sum(excl)
+    uav, bg = (sum(o[k] * e for o, e in zip(opinions, excl, strict=True)) / total for k in (0, 1))
+    return uav, bg, len(opinions) * math.prod(o[2] for o in opinions) / total
+
+
+def discounted(opinion, eta):
+    """b' = η b, u' = 1 − η (b_uav + b_bg): DBF's ũ = 1 − Σ b̃, equal to DBF-doc's 1 − η + η u."""
+    b_uav, b_bg, _ = opinion
+    return eta * b_uav, eta * b_bg, 1 - eta * (b_uav + b_bg)
+
+
+def as_tuple(opinion):
+    return (*opinion.belief.tolist(), float(opinion.uncertainty))
+
+
 def test_dbf_hand_values():
     # lam = 1: eta = 1 - C = 0.76; b~1 = (.456, .152), u~1 = .392; b~2 = (.228, .228), u~2 = .544;
     # ABF: b = (.33744, .172064) / .936, u = 2 * .392 * .544 / .936.
     assert_opinion(fuse("dbf", [A, B]), [703 / 1950, 5377 / 29250], 6664 / 14625)
-    # lam = 2: eta = sqrt(1 - 0.24^2) = sqrt(0.9424) = 0.970772887960928.
-    assert_opinion(
-        fuse("dbf", [A, B], lam=2.0), [0.4809595297931679, 0.22798931191998179], 0.2910511582868503
-    )
-    # lam = 0.5: eta = (1 - sqrt(0.24))^2 = 0.2602041028867288.
-    assert_opinion(
-        fuse("dbf", [A, B], lam=0.5), [0.11833361896645651, 0.06463710149920601], 0.8170292795343373
-    )
+    # lam = 2 and 0.5: eta = (1 - C^lam)^(1/lam) with C = .24 (irrational), then the discount and ABF
+    # of abf_reference above, in plain floats: sqrt(1 - .24^2) and (1 - sqrt(.24))^2.
+    for lam, eta in ((2.0, math.sqrt(1 - 0.24**2)), (0.5, (1 - math.sqrt(0.24)) ** 2)):
+        a, b = (discounted(as_tuple(x), eta) for x in (A, B))
+        uav, bg, u = abf_reference([a, b])
+        assert_opinion(fuse("dbf", [A, B], lam=lam), [uav, bg], u)
 
 
 def test_dbf_doc_hand_values():
@@ -80,19 +100,23 @@ def test_dbf_doc_hand_values():
     torch.testing.assert_close(agreement(A, B), torch.tensor(0.904, dtype=F64))
     # b'_A = (.5424, .1808), u'_A = .2768; b'_B = (.2712, .2712), u'_B = .4576; then ABF.
     assert_opinion(fuse("dbf_doc", [A, B]), [16837 / 38250, 123283 / 573750], 98956 / 286875)
-    # lam = 2: agreement = sqrt(1 - .096^2) = 0.9953813339620148.
-    torch.testing.assert_close(agreement(A, B, lam=2.0), torch.tensor(0.9953813339620148, dtype=F64))
-    assert_opinion(
-        fuse("dbf_doc", [A, B], lam=2.0), [0.49693261410451467, 0.23250832888330097], 0.2705590570121843
-    )
+    # lam = 2: agreement = sqrt(1 - .096^2) (irrational); with two views each eta_v is that agreement.
+    eta = math.sqrt(1 - 0.096**2)
+    torch.testing.assert_close(agreement(A, B, lam=2.0), torch.tensor(eta, dtype=F64))
+    uav, bg, u = abf_reference([discounted(as_tuple(x), eta) for x in (A, B)])
+    assert_opinion(fuse("dbf_doc", [A, B], lam=2.0), [uav, bg], u)
 
 
 def test_dbf_doc_three_views_hand_values():
     # Pairwise agreements: A-B .904, A-D 1 - .5 * .64 = .68, B-D 1 - .3 * .48 = .856;
-    # eta = (.904 * .68, .904 * .856, .68 * .856) = (.61472, .773824, .58208); then 3-source ABF.
+    # eta = (.904 * .68, .904 * .856, .68 * .856) = (.61472, .773824, .58208); then 3-source ABF, all
+    # rational: computed exactly in Fractions by abf_reference.
     torch.testing.assert_close(agreement(A, D), torch.tensor(0.68, dtype=F64))
     torch.testing.assert_close(agreement(B, D), torch.tensor(0.856, dtype=F64))
-    assert_opinion(fuse("dbf_doc", [A, B, D]), [0.22223134404973421, 0.251989241218666], 0.5257794147315997)
+    exact = [tuple(map(F, xs.split())) for xs in (".6 .2 .2", ".3 .3 .4", ".1 .7 .2")]  # A, B, D
+    etas = (F(".904") * F(".68"), F(".904") * F(".856"), F(".68") * F(".856"))
+    uav, bg, u = abf_reference([discounted(o, eta) for o, eta in zip(exact, etas, strict=True)])
+    assert_opinion(fuse("dbf_doc", [A, B, D]), [float(uav), float(bg)], float(u))
     for order in ([B, D, A], [D, A, B], [A, D, B]):
         assert_same(fuse("dbf_doc", order), fuse("dbf_doc", [A, B, D]))
 

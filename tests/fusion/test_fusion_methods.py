@@ -5,7 +5,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from record_factory import GT, SHIFT, make_records
+from record_factory import GT, SHIFT, make_records, theta_frames
 
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import calibrate_theta, score_candidates, split_metrics
@@ -106,12 +106,14 @@ def test_metrics_on_hand_made_frames(paired):
     # Acc: (1 + 1 + 1 + 1 (frame 3 absent, empty) + 0) / 5, no empty present frame -> no penalty
     assert m["acc"] == pytest.approx(0.8)
     assert m["miou"] == pytest.approx(3 / 4)
-    # AP@0.5: 4 GT; candidates ranked by P(uav); three TPs and one FP (frame 4)
-    order = np.argsort(-out.score[[0, 1, 2, 4]], kind="stable")
-    tp = np.array([1, 1, 1, 0])[order]
-    assert tp.sum() == 3 and 0 < m["ap50"] < 1
+    # AP@0.5: 4 GT; ABF's P(uav) = b + u / 2 per candidate: frame 0 .85 + .05 = .9 (TP), frame 1
+    # .65 + .15 = .8 (TP), frame 4 (.5, .3 | .2) with a vacuous RGB: (.5 + .2) / 1.2 = .5833 (FP), frame 2
+    # (.4 + .4) / 1.4 = .5714 (TP). Precision 1, 1, 2/3, 3/4 at recall .25, .5, .5, .75; COCO's envelope
+    # is 1 at the 51 recall points 0..0.50, 0.75 at the 25 points 0.51..0.75, 0 beyond.
+    np.testing.assert_allclose(out.score[[0, 1, 4, 2]], [0.9, 0.8, 0.7 / 1.2, 0.8 / 1.4], rtol=1e-12)
+    assert m["ap50"] == pytest.approx((51 + 25 * 0.75) / 101)
     assert m["precision"] == pytest.approx(1.0) and m["recall"] == pytest.approx(1.0)
-    assert np.isnan(m["specificity"]) or m["specificity"] == pytest.approx(1.0)
+    assert m["specificity"] == 1.0  # the one absent frame (3) is reported absent
 
 
 def test_theta_calibration_prefers_the_largest_tied_theta(paired):
@@ -120,6 +122,14 @@ def test_theta_calibration_prefers_the_largest_tied_theta(paired):
     theta, curve = calibrate_theta(out, scored, paired, "antiuav")
     assert curve.shape == (19,)
     assert curve[-1] == curve.max() and theta == pytest.approx(0.95)
+
+
+def test_theta_calibration_finds_an_interior_optimum():
+    paired = theta_frames(0.62)  # Acc 1 exactly for θ in 0.35..0.60, lower on either side
+    out = apply_method("ir", paired)
+    theta, curve = calibrate_theta(out, score_candidates(out, paired), paired, "antiuav")
+    assert theta == pytest.approx(0.60)
+    np.testing.assert_allclose(curve, [0.3] * 6 + [1.0] * 6 + [0.5] * 7)
 
 
 @settings(max_examples=25, deadline=None)

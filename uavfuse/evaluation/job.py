@@ -15,7 +15,7 @@ t_fusion this job's fusion time per frame (encoding, fusion, DMS, gate signal an
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import pandas as pd
@@ -106,9 +106,11 @@ def evaluate_method(
     gate: GateFn | None = None,
     acc_variant: str = "antiuav",
     stream_seconds: Mapping[str, Mapping[str, float]] | None = None,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> Evaluation:
     """Evaluate ``method`` on ``splits`` (must hold ``val``; ``test`` when present).
-    ``stream_seconds[split][modality]``: seconds per frame of that stream's inference (for ``fps``)."""
+    ``stream_seconds[split][modality]``: seconds per frame of that stream's inference (for ``fps``);
+    ``clock``: seconds, read before and after each split's fusion (the fusion time of ``fps``)."""
     if CALIBRATION_SPLIT not in splits:
         raise ConfigError(f"evaluation needs the val split (to calibrate θ_cls); got {sorted(splits)}")
     theta_value = check_theta(theta)
@@ -116,9 +118,9 @@ def evaluate_method(
     result = Evaluation()
     outputs, fusion_seconds = {}, {}
     for split, paired in splits.items():
-        started = time.perf_counter()
+        started = clock()
         outputs[split] = apply_method(method, paired, lam=lam, encoding=encoding, gate=gate)
-        fusion_seconds[split] = time.perf_counter() - started
+        fusion_seconds[split] = clock() - started
     scored = {s: score_candidates(outputs[s], splits[s]) for s in splits}
     if theta_value is None:
         val = CALIBRATION_SPLIT
