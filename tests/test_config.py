@@ -1,12 +1,13 @@
 """The root structured config: every key schema-checked at composition, each default stated once."""
 
 import dataclasses
-import shutil
+import re
 
 import pytest
 from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 from study_factory import CONF, compose_study, config_leaves
+from study_factory import run_cli as uavfuse
 
 from uavfuse.config import StudyConfig, TrainerConfig
 from uavfuse.data.datamodule import StreamDataConfig, as_stream_config
@@ -31,12 +32,79 @@ def test_a_typo_in_any_group_fails_at_composition(group):
         compose_study(["experiment=smoke", f"{key}=1"])
 
 
-def test_a_typo_inside_an_experiment_file_fails(tmp_path):
-    conf = tmp_path / "conf"
-    shutil.copytree(CONF, conf, symlinks=False)
-    (conf / "experiment" / "typo.yaml").write_text("# @package _global_\nbench:\n  repeets: 3\n")
-    with pytest.raises(ConfigCompositionException, match="repeets"):
-        compose_study(["experiment=typo"], conf)
+def experiment_file(tmp_path, body: str) -> str:
+    """A ``typo`` experiment (on ``smoke``) in a folder of its own; the override that adds that folder
+    to Hydra's search path, for ``experiment=typo``."""
+    (tmp_path / "experiment").mkdir(exist_ok=True)
+    header = "# @package _global_\ndefaults:\n  - smoke\n  - _self_\n"
+    (tmp_path / "experiment" / "typo.yaml").write_text(header + body)
+    return f"hydra.searchpath=[file://{tmp_path}]"
+
+
+SCHEMA = OmegaConf.structured(StudyConfig)
+TYPED_GROUPS = [k for k in SCHEMA if dataclasses.is_dataclass(OmegaConf.get_type(SCHEMA, k))]
+SYNTH_KEYS = ("dataset.synth", "detect_track.reappearance")
+MAPPINGS = {  # every mapping-typed key of the schema: a misspelt entry under it, and the error it must raise
+    "img_size": (
+        "img_size.visibel=[64,64]",
+        r"img_size\.visibel: unknown modality; known: infrared, visible",
+    ),
+    "stream_overrides": (
+        "stream_overrides.visibel.train.baseline.max_steps=3",
+        r"stream_overrides\.visibel: unknown modality; known: infrared, visible",
+    ),
+    "degrade.corruptions": (
+        "degrade.corruptions.visibel=[haze]",
+        r"degrade\.corruptions\.visibel: unknown scope; known: visible, infrared, both",
+    ),
+    **{
+        f"{synth}.attributes.tc_contrast": (
+            f"{synth}.attributes.tc_contrast.midd=0.3",
+            rf"{re.escape(synth)}: synth\.attributes\.tc_contrast = .* needs exactly the keys .*",
+        )
+        for synth in SYNTH_KEYS
+    },
+}
+FREE_FORM = {"logger.tags"}  # MLflow tags: any name is a tag
+
+
+def mapping_keys(node, prefix=""):
+    for key in node:
+        full, kind = f"{prefix}{key}", OmegaConf.get_type(node, key)
+        if dataclasses.is_dataclass(kind):
+            yield from mapping_keys(node[key], f"{full}.")
+        elif kind is dict:
+            yield full
+
+
+def test_every_mapping_typed_key_is_checked_or_free_form_by_design():
+    assert set(mapping_keys(SCHEMA)) == set(MAPPINGS) | FREE_FORM
+
+
+@pytest.mark.parametrize("group", [*TYPED_GROUPS, None])
+def test_a_typo_inside_an_experiment_file_fails_in_any_group(tmp_path, group):
+    body = "typo_key: 1\n" if group is None else f"{group}:\n  typo_key: 1\n"
+    with pytest.raises(ConfigCompositionException, match="typo_key"):
+        compose_study(["experiment=typo", experiment_file(tmp_path, body)])
+
+
+@pytest.mark.parametrize("key", sorted(MAPPINGS))
+def test_an_unknown_name_under_a_mapping_fails_before_any_work_from_a_file_or_the_command_line(
+    tmp_path, monkeypatch, capsys, key
+):
+    entry, message = MAPPINGS[key]
+    monkeypatch.setenv("UAVFUSE_ROOT", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    body = OmegaConf.to_yaml(OmegaConf.from_dotlist([entry]))
+    for overrides in (
+        ("experiment=typo", experiment_file(tmp_path, body)),
+        ("experiment=smoke", f"+{entry}"),
+    ):
+        with pytest.raises(SystemExit) as exit_info:
+            uavfuse("run", *overrides)
+        assert exit_info.value.code == 1
+        assert re.search(f"^uavfuse: error: {message}$", capsys.readouterr().err, re.M)
+        assert not any((tmp_path / p).exists() for p in ("data", "artifacts", "mlflow.db"))
 
 
 def test_defaults_are_the_dataclasses_so_a_plain_mapping_gets_the_cli_values(tmp_path):

@@ -266,6 +266,12 @@ def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job
     )
     clean, corrupted = rgb.xs(0, level="severity")["mean"], rgb.xs(4, level="severity")["mean"]
     pd.testing.assert_series_equal(clean, corrupted, check_exact=True, check_names=False)
+    # severity 0 is the same clean records under every corruption: its rows agree across corruptions
+    clean_rows = tidy[tidy.severity == 0].set_index(["method", "encoding", "lambda", "metric"])
+    for _, rows in clean_rows.groupby("corruption"):
+        pd.testing.assert_series_equal(
+            rows["mean"].sort_index(), clean_rows[clean_rows.corruption == "crossover"]["mean"].sort_index()
+        )
     paired = pd.read_csv(out / "tables" / "paired_differences.csv")
     assert set(paired.comparison) == {"dbf_minus_abf", "dbf_doc_minus_abf"} and "sign_agree" in paired
     views = pd.read_csv(out / "tables" / "n_views.csv")
@@ -385,6 +391,14 @@ def test_the_detect_track_study_trains_trackers_once_and_writes_its_report(detec
         assert (out / "tables" / f"detect_track.{ext}").is_file()
     assert len(list((out / "figures").glob("signals_*.png"))) == 6
     assert "## Which explanation the numbers support" in (out / "findings.md").read_text()
+    # detect-only on the study's own data is the main study's decision: its test Acc, seed for seed
+    evals = runs(main_job, "smoke")
+    main_acc = evals[evals["tags.encoding"] == "vacuous"].groupby("tags.fusion")["metrics.test/acc"].mean()
+    detect = tidy[(tidy.configuration == "detect") & (tidy.data == "default") & (tidy.metric == "acc")]
+    detect = detect[detect.split == "test"].set_index("method")["mean"]
+    pd.testing.assert_series_equal(
+        detect.sort_index(), main_acc[detect.index].sort_index(), check_names=False
+    )
     assert len(runs(main_job, "smoke", "detect_track")) == 1
     capsys.readouterr()
     uavfuse("run", "experiment=smoke", "task=detect_track")  # a rerun trains nothing

@@ -20,6 +20,7 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+STUDY_CONFIG = "config"  # the study's primary config (``conf/config.yaml``)
 
 
 @dataclass(frozen=True)
@@ -47,18 +48,18 @@ COMMANDS: tuple[Command, ...] = (
     ),
     Command(
         ("run",),
-        "config",
+        STUDY_CONFIG,
         "run",
         "the main job: train, record, fuse, evaluate, benchmark, report (experiment=default|smoke|paper);"
         " experiment=robustness: the trained study under corruptions; experiment=detect_track: detect-track",
     ),
     Command(
         ("train",),
-        "config",
+        STUDY_CONFIG,
         "train",
         "train (or reuse) both streams' stages and the gate",
     ),
-    Command(("infer",), "config", "infer", "per-frame records of both streams on every split"),
+    Command(("infer",), STUDY_CONFIG, "infer", "per-frame records of both streams on every split"),
     Command(
         ("detect",),
         "detect",
@@ -67,17 +68,17 @@ COMMANDS: tuple[Command, ...] = (
         " → annotated.mp4, frames.jsonl, summary.json",
         WRITES_NOTHING,
     ),
-    Command(("report",), "config", "report", "rebuild reports/<study>/ from the MLflow runs"),
+    Command(("report",), STUDY_CONFIG, "report", "rebuild reports/<study>/ from the MLflow runs"),
     Command(
         ("plan",),
-        "config",
+        STUDY_CONFIG,
         "plan",
         "the dry run of a sweep: its jobs, launcher, training budget and GPU-hours; launches nothing",
         WRITES_NOTHING,
     ),
     Command(
         ("bench",),
-        "config",
+        STUDY_CONFIG,
         "bench",
         "the efficiency table: params, GFLOPs, FPS per method",
     ),
@@ -211,6 +212,19 @@ def bench(cfg: DictConfig) -> None:
     print("an identical bench run exists: nothing timed" if result is None else result.table.to_string())
 
 
+def _study_checked(task: Callable[[DictConfig], None]) -> Callable[[DictConfig], None]:
+    """``task`` run after :func:`uavfuse.config.check_study_config` (what struct mode cannot check)."""
+
+    @functools.wraps(task)
+    def run_task(cfg: DictConfig) -> None:
+        from uavfuse.config import check_study_config
+
+        check_study_config(cfg)
+        task(cfg)
+
+    return run_task
+
+
 def _reporting_errors(task: Callable[[DictConfig], None]) -> Callable[[DictConfig], None]:
     """``task`` whose ``UavfuseError`` (bad data or config: the message names the file or key) ends the
     command with that one line on stderr and exit status 1, not a traceback. Under ``-m`` the error is
@@ -255,7 +269,8 @@ def main() -> None:
 
     register_configs()
     quiet_lightning()
-    task = _reporting_errors(globals()[command.target])
+    task = globals()[command.target]
+    task = _reporting_errors(_study_checked(task) if command.config_name == STUDY_CONFIG else task)
     sys.argv = [sys.argv[0], *command.overrides, *args[len(command.words) :]]
     hydra.main(config_path=str(CONF_DIR), config_name=command.config_name, version_base="1.3")(task)()
 

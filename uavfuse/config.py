@@ -9,6 +9,11 @@ same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.datamodule.StreamDataC
 ``train``, ``trainer``, ``logger``, ``eval``, ``dataset`` (with ``synth``), ``bench``, ``report``,
 ``plan``, ``degrade``, ``robustness``, ``detect_track``, ``paths``; root keys ``task``, ``study``, ``seeds``,
 ``modalities``, ``stream_workers``, ``img_size``, ``stream_overrides``, ``phase``.
+
+Struct mode cannot check the keys of a mapping-typed value, which an experiment file may extend freely:
+:func:`check_study_config`, run on the composed config before any work, checks those (``modalities``,
+``img_size``, ``stream_overrides``, ``degrade.corruptions``, the synthetic configs'
+``attributes.tc_contrast``). ``logger.tags`` is free-form by design.
 """
 
 from __future__ import annotations
@@ -16,10 +21,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
 from uavfuse.data.datamodule import StreamDataConfig
-from uavfuse.data.synth.config import SynthConfig
+from uavfuse.data.layout import MODALITIES
+from uavfuse.data.synth.config import SynthConfig, as_synth_config, validate_config
 from uavfuse.data.synth.config import register_configs as register_synth_configs
+from uavfuse.degrade import SCOPES
 from uavfuse.detector.precision import check_precision
+from uavfuse.errors import ConfigError
 from uavfuse.fusion.methods import METHODS
 from uavfuse.stages.baseline import DetectorStageConfig
 from uavfuse.stages.evidential import EvidentialConfig
@@ -325,6 +336,55 @@ class DetectConfig:
     batch_size: int = 1
     device: str | None = None
     tracking: str | None = None
+
+
+SYNTH_KEYS = ("dataset.synth", "detect_track.reappearance")
+"""The synthetic generator's configs in a study (their mappings, e.g. ``attributes.tc_contrast``, are
+checked by the generator's :func:`~uavfuse.data.synth.config.validate_config`)."""
+STREAM_OVERRIDE_GROUPS = ("data", "model", "train")
+"""The groups ``stream_overrides.<modality>`` may change (what one stream trains on and how)."""
+
+
+def _known_keys(key: str, values: Any, known: tuple[str, ...], what: str) -> None:
+    for name in values or ():
+        if name not in known:
+            raise ConfigError(f"{key}.{name}: unknown {what}; known: {', '.join(known)}")
+
+
+def stream_overrides(cfg: DictConfig, modality: str) -> dict[str, Any]:
+    """``stream_overrides.<modality>`` of the study config ``cfg`` as a plain dict (empty when unset), each
+    group checked against the schema of the group it changes; ConfigError naming the full key otherwise."""
+    node = OmegaConf.select(cfg, f"stream_overrides.{modality}")
+    overrides = OmegaConf.to_container(node, resolve=True) if node is not None else {}
+    key = f"stream_overrides.{modality}"
+    for group, values in overrides.items():
+        if group not in STREAM_OVERRIDE_GROUPS:
+            raise ConfigError(f"{key}.{group}: cannot differ per stream (allowed: {STREAM_OVERRIDE_GROUPS})")
+        try:
+            OmegaConf.merge(cfg[group], values)
+        except OmegaConfBaseException as err:
+            raise ConfigError(f"{key}.{err.full_key or group}: {str(err).splitlines()[0]}") from None
+    return overrides
+
+
+def check_study_config(cfg: DictConfig) -> None:
+    """The keys struct mode leaves unchecked (module docs): ``modalities`` and the modality keys of
+    ``img_size`` and ``stream_overrides`` must be known modalities, each stream override a valid delta of
+    ``data`` / ``model`` / ``train``, the keys of ``degrade.corruptions`` known scopes, and the synthetic
+    configs of :data:`SYNTH_KEYS` valid. ConfigError naming the key otherwise."""
+    for modality in cfg.modalities:
+        if modality not in MODALITIES:
+            raise ConfigError(f"modalities: unknown modality {modality!r}; known: {', '.join(MODALITIES)}")
+    _known_keys("img_size", cfg.img_size, MODALITIES, "modality")
+    _known_keys("stream_overrides", cfg.stream_overrides, MODALITIES, "modality")
+    for modality in cfg.stream_overrides or ():
+        stream_overrides(cfg, modality)
+    _known_keys("degrade.corruptions", cfg.degrade.corruptions, SCOPES, "scope")
+    for key in SYNTH_KEYS:
+        try:
+            validate_config(as_synth_config(OmegaConf.select(cfg, key)))
+        except ConfigError as err:
+            raise ConfigError(f"{key}: {err}") from None
 
 
 def register_configs() -> None:

@@ -101,9 +101,9 @@ def test_a_corruption_gets_records_of_its_own_keyed_by_it(setup):
     )
 
 
-def lost_frames(dataset, seed):
-    maps = [frame_maps(q.num_frames, "infrared", "dropout", 4, seed=seed, sequence=q.name) for q in dataset]
-    return np.concatenate([m["infrared"] == LOST for m in maps])
+def lost_frames(dataset, seed, modality="infrared"):
+    maps = [frame_maps(q.num_frames, modality, "dropout", 4, seed=seed, sequence=q.name) for q in dataset]
+    return np.concatenate([m[modality] == LOST for m in maps])
 
 
 def test_lost_frames_are_no_detection_records_with_zero_conflict(setup):
@@ -129,17 +129,25 @@ def test_lost_frames_are_no_detection_records_with_zero_conflict(setup):
 
 
 def test_a_single_modality_corruption_leaves_the_other_streams_metrics_exactly_unchanged(setup):
-    condition = Condition("visible", "occlusion", 4)
+    # visible dropout at s4: its lost frames become RGB no-detections, every other RGB frame detects
+    dataset = AntiUAVDataset(setup["root"], "train")
+    seed = next(s for s in range(50) if lost_frames(dataset, s, "visible").any())
+    lost = lost_frames(dataset, seed, "visible")
+    condition = Condition("visible", "dropout", 4)
     assert condition.touched(("infrared", "visible")) == ("visible",)
     clean = {m: records(setup, m)[0] for m in ("infrared", "visible")}
-    corrupted = {"visible": records(setup, "visible", degradation=condition.degradation(0))[0]}
-    before = evaluate_records({m: read_records(a.path) for m, a in clean.items()}, "ir", theta_cls=0.9)
-    after = evaluate_records(
-        {m: read_records(a.path) for m, a in {**clean, **corrupted}.items()}, "ir", theta_cls=0.9
-    )
+    corrupted = {"visible": records(setup, "visible", degradation=condition.degradation(seed))[0]}
+
+    def metrics(method, streams):
+        return evaluate_records({m: read_records(a.path) for m, a in streams.items()}, method, theta_cls=0.9)
+
+    before, after = metrics("ir", clean), metrics("ir", {**clean, **corrupted})
     assert before == pytest.approx(after, nan_ok=True, rel=0, abs=0)
-    rgb_before = evaluate_records({m: read_records(a.path) for m, a in clean.items()}, "rgb", theta_cls=0.9)
-    rgb_after = evaluate_records(
-        {m: read_records(a.path) for m, a in {**clean, **corrupted}.items()}, "rgb", theta_cls=0.9
-    )
-    assert rgb_before != rgb_after
+    # RGB: the confident detector reports the drone on every clean frame (recall 1, specificity 0);
+    # under the dropout it reports nothing on exactly the lost frames.
+    present = read_records(clean["visible"].path)["gt_exist"].to_numpy(bool)
+    assert (present & lost).any() and (present & ~lost).any() and (~present & lost).any()
+    rgb_before, rgb_after = metrics("rgb", clean), metrics("rgb", {**clean, **corrupted})
+    assert rgb_before["recall"] == 1.0 and rgb_before["specificity"] == 0.0
+    assert rgb_after["recall"] == pytest.approx((present & ~lost).sum() / present.sum())
+    assert rgb_after["specificity"] == pytest.approx((~present & lost).sum() / (~present).sum())

@@ -5,12 +5,13 @@
 :mod:`uavfuse.degrade.apply` streams one modality's frames under either kind (:func:`degrade_frames`).
 """
 
-from uavfuse.degrade.apply import KNOWN, Degradation, degrade_frames, known_names
+from uavfuse.degrade.apply import KNOWN, SCOPES, Degradation, degrade_frames, known_names
 from uavfuse.degrade.corruptions import CORRUPTIONS, SEVERITIES, Corruption, corrupt
 from uavfuse.degrade.temporal import LOST, TEMPORAL, frame_maps
 
 __all__ = [
     "KNOWN",
+    "SCOPES",
     "LOST",
     "CORRUPTIONS",
     "Degradation",

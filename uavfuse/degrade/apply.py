@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from uavfuse.degrade.corruptions import CORRUPTIONS, SEVERITIES, corrupt
-from uavfuse.degrade.temporal import LOST, TEMPORAL, frame_maps, touched_streams
+from uavfuse.degrade.temporal import BOTH, LOST, TEMPORAL, frame_maps, touched_streams
 from uavfuse.errors import ConfigError
 
 __all__ = ["Degradation", "degrade_frames"]
@@ -35,6 +35,8 @@ __all__ = ["Degradation", "degrade_frames"]
 
 KNOWN = frozenset({*CORRUPTIONS, *TEMPORAL})
 """Every (scope, name): the per-frame corruptions and the temporal ones."""
+SCOPES = ("visible", "infrared", BOTH)
+"""Where a corruption applies: one modality's frames, or both (the scopes of :data:`KNOWN`)."""
 
 
 def known_names(scope: str | None = None) -> list[str]:

@@ -11,10 +11,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from uavfuse.degrade import KNOWN, SEVERITIES, Degradation, known_names
+from uavfuse.degrade import KNOWN, SCOPES, SEVERITIES, Degradation, known_names
 from uavfuse.errors import ConfigError
-
-SCOPES = ("visible", "infrared", "both")
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ from hydra import compose
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig
 
+from uavfuse.config import check_study_config
 from uavfuse.console import say
 from uavfuse.data.stream import resolve_img_size
 from uavfuse.detect_track.study import CONFIG_STAGE
@@ -64,11 +65,13 @@ OWN_METHOD = {modality: method for method, modality in STREAM_METHODS.items()}
 def study_config(study: str, overrides: list[str]) -> DictConfig:
     """The composed config of ``experiments/<study>.yaml`` under ``overrides``."""
     try:
-        return compose(config_name="config", overrides=[f"experiment={study}", *overrides])
+        cfg = compose(config_name="config", overrides=[f"experiment={study}", *overrides])
     except MissingConfigException as err:
         lines = str(err).splitlines()
         known = [line.strip() for line in lines if line.startswith("\t") and "provider=" not in line]
         raise ConfigError(f"study={study}: {lines[0]} (the studies: {', '.join(known)})") from err
+    check_study_config(cfg)
+    return cfg
 
 
 def paired_input(cfg: DictConfig) -> PairedInput:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from omegaconf import DictConfig, OmegaConf
 
+from uavfuse.config import stream_overrides
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation import SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
@@ -25,24 +26,13 @@ from uavfuse.study.workers import run_in_workers
 RECORD_SPLITS = ("train", "val", "test")
 
 
-STREAM_OVERRIDE_GROUPS = ("data", "model", "train")
-"""The groups ``stream_overrides.<modality>`` may change (what one stream trains on and how)."""
-
-
 def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
     """``cfg`` as one stream sees it: ``data.img_size`` set to this modality's input size, then
-    ``stream_overrides.<modality>`` merged on top (e.g. a longer baseline budget for the harder stream);
-    the stages validate the merged groups against their schemas."""
+    ``stream_overrides.<modality>`` merged on top (e.g. a longer baseline budget for the harder stream),
+    each checked against its group's schema (:func:`uavfuse.config.stream_overrides`)."""
     sized = OmegaConf.to_container(cfg, resolve=True)
     sized["data"]["img_size"] = (cfg.get("img_size") or {}).get(modality)
-    overrides = sized.get("stream_overrides", {}).get(modality) or {}
-    unknown = sorted(set(overrides) - set(STREAM_OVERRIDE_GROUPS))
-    if unknown:
-        raise ConfigError(
-            f"stream_overrides.{modality}: {unknown} cannot differ per stream "
-            f"(allowed: {STREAM_OVERRIDE_GROUPS})"
-        )
-    return OmegaConf.merge(OmegaConf.create(sized), overrides)
+    return OmegaConf.merge(OmegaConf.create(sized), stream_overrides(cfg, modality))
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,7 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from uavfuse.config import check_study_config
 from uavfuse.study.driver import build_study_report, check_phase, ensure_dataset, parent_run_file
 from uavfuse.study.evaluations import expand_jobs
 from uavfuse.study.mlflow_runs import end_run, open_tracking
@@ -77,6 +78,7 @@ class StudySweepCallback(Callback):
     """Creates the MLflow database, experiment and parent run before a multirun's jobs; reports after."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        check_study_config(config)  # a bad key fails here, before any job is launched
         phase = check_phase(config)
         if phase != "eval":
             ensure_dataset(config)  # generated once here, never by racing jobs
