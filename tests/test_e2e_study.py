@@ -267,11 +267,13 @@ def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job
     clean, corrupted = rgb.xs(0, level="severity")["mean"], rgb.xs(4, level="severity")["mean"]
     pd.testing.assert_series_equal(clean, corrupted, check_exact=True, check_names=False)
     # severity 0 is the same clean records under every corruption: its rows agree across corruptions
-    clean_rows = tidy[tidy.severity == 0].set_index(["method", "encoding", "lambda", "metric"])
-    for _, rows in clean_rows.groupby("corruption"):
-        pd.testing.assert_series_equal(
-            rows["mean"].sort_index(), clean_rows[clean_rows.corruption == "crossover"]["mean"].sort_index()
-        )
+    cell = ["method", "encoding", "lambda", "metric"]
+    per_corruption = [
+        rows.set_index(cell)["mean"].sort_index()
+        for _, rows in tidy[tidy.severity == 0].groupby(["modality", "corruption"])
+    ]
+    for rows in per_corruption[1:]:
+        pd.testing.assert_series_equal(rows, per_corruption[0])
     paired = pd.read_csv(out / "tables" / "paired_differences.csv")
     assert set(paired.comparison) == {"dbf_minus_abf", "dbf_doc_minus_abf"} and "sign_agree" in paired
     views = pd.read_csv(out / "tables" / "n_views.csv")
