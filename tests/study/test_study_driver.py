@@ -23,10 +23,9 @@ def _orphan(parent: int) -> None:
 
 def test_stream_builder_exits_once_its_parent_is_gone():
     child = multiprocessing.get_context("fork").Process(target=_orphan, args=(os.getpid() + 10**6,))
-    started = time.monotonic()
     child.start()
-    child.join(timeout=20)
-    assert child.exitcode == 1 and time.monotonic() - started < 20
+    child.join(timeout=20)  # bounds a hang only: the child sleeps 30 s unless it exits on its own
+    assert child.exitcode == 1
 
 
 def test_stream_builder_stays_while_its_parent_lives():
