@@ -142,7 +142,7 @@ def test_stream_overrides_change_one_stream_only():
 
 def test_a_stream_override_outside_data_model_train_is_refused():
     cfg = compose_study(["experiment=smoke", "+stream_overrides.infrared.seeds=[3]"])
-    with pytest.raises(ConfigError, match=r"stream_overrides\.infrared: \['seeds'\]"):
+    with pytest.raises(ConfigError, match=r"stream_overrides\.infrared\.seeds: cannot differ per stream"):
         stream_cfg(cfg, "infrared")
 
 

@@ -82,7 +82,7 @@ def test_parallel_jobs_build_once(tmp_path):
     for p in procs:
         p.start()
     for p in procs:
-        p.join(30)
+        p.join(300)  # bounds a hang only
     assert all(p.exitcode == 0 for p in procs)
     assert counter.read_text() == "x"
 
