@@ -41,26 +41,24 @@ from uavfuse.detector.precision import cpu_summary
 from uavfuse.streaming.inputs import open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import run_detect
-from uavfuse.study.artifacts import ArtifactStore, MissingArtifactError
 from uavfuse.study.streams import stream_cfg
-from uavfuse.study.training import baseline_model, load_stage_model, parse_settings, train_stream
+from uavfuse.study.trained import MissingTrainedError, TrainedSeed
+from uavfuse.study.training import baseline_model, load_stage_model, parse_settings
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 MODALITIES = ("visible", "infrared")
 
 
 def study_networks(study, seed: int) -> tuple[dict[str, YOLOv5], str]:
-    """The study's trained detectors of ``seed``, or random ones of its architecture."""
-    store = ArtifactStore(study.paths.artifacts, read_only=True)
+    """The study's trained detectors of ``seed`` (its manifest), or random ones of its architecture."""
     try:
-        trained = {m: train_stream(stream_cfg(study, m), m, seed, store)["evidential"] for m in MODALITIES}
-        return {
-            m: load_stage_model(a) for m, a in trained.items()
-        }, f"trained (study {study.study} seed {seed})"
-    except MissingArtifactError:
+        trained = TrainedSeed.open(study.paths.artifacts, study.study, seed)
+        nets = {m: load_stage_model(trained.detector(m)) for m in MODALITIES}
+        return nets, f"trained (study {study.study} seed {seed})"
+    except MissingTrainedError:
         model = parse_settings(stream_cfg(study, MODALITIES[0])).model
         nets = {m: baseline_model(model, None, gaussian=True, evidential=True).eval() for m in MODALITIES}
-        return nets, f"random, architecture of study {study.study} (no trained artifacts found)"
+        return nets, f"random, architecture of study {study.study} (no trained study found)"
 
 
 def write_pair(dataset: AntiUAVDataset, frames: int, folder: Path) -> dict[str, Path]:

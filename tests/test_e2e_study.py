@@ -6,12 +6,12 @@ One tiny synthetic split and one artifact store are shared by every test here, s
 
 import json
 import multiprocessing as mp
+import shutil
 
 import mlflow
 import pandas as pd
 import pytest
 from mlflow.tracking import MlflowClient
-from study_factory import compose_study
 from study_factory import run_cli as uavfuse
 
 from uavfuse.evaluation import Evaluation
@@ -20,8 +20,7 @@ from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.study.artifacts import ArtifactStore
 from uavfuse.study.mlflow_runs import ensure_experiment, log_evaluation
-from uavfuse.study.streams import stream_cfg, train_seed
-from uavfuse.study.training import train_stream
+from uavfuse.study.trained import MANIFESTS, TrainedSeed
 
 pytestmark = pytest.mark.slow
 
@@ -41,8 +40,18 @@ def runs(root, study, kind="eval"):
     return mlflow.search_runs(experiment_names=[study], filter_string=f"tags.kind = '{kind}'")
 
 
+def artifact_paths(root):
+    """Every artifact folder (the trained studies' manifests are not artifacts)."""
+    return [p for p in (root / "artifacts").glob("*/*") if p.is_dir() and p.parent.name != MANIFESTS]
+
+
 def artifact_dirs(root):
-    return sorted(p.name for p in (root / "artifacts").glob("*/*") if p.is_dir())
+    return sorted(p.name for p in artifact_paths(root))
+
+
+def new_stages(root, before):
+    """The stages of the artifacts not among ``before`` (folder names)."""
+    return {p.parent.name for p in artifact_paths(root) if p.name not in before}
 
 
 @pytest.fixture(scope="module")
@@ -191,6 +200,8 @@ def test_smoke_sweep_children_mean_std_and_idempotent_rerun(main_job):
 
 
 def test_failed_job_is_reported_missing(main_job):
+    # seed 0's training is the main job's (reused); seed 7 was never trained, so its evaluation job fails
+    uavfuse("train", "experiment=smoke", "study=smoke_fail", "seeds=[0]", "eval.methods=[abf]")
     with pytest.raises(SystemExit):
         uavfuse(
             "-m", "experiment=smoke", "study=smoke_fail", "phase=eval", "seeds=[0],[7]", "eval.methods=[abf]"
@@ -213,7 +224,7 @@ def test_four_parallel_jobs_lose_no_run(tmp_path):
     for p in procs:
         p.start()
     for p in procs:
-        p.join(120)
+        p.join(900)  # bounds a hang only: four spawned processes import MLflow, slow on a loaded machine
     assert [p.exitcode for p in procs] == [0, 0, 0, 0]
     logged = MlflowClient(uri).search_runs([experiment_id])
     assert sorted(int(r.data.tags["seed"]) for r in logged) == [0, 1, 2, 3]
@@ -234,9 +245,7 @@ def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job
     trained = set(artifact_dirs(main_job))
     uavfuse(*ROBUSTNESS)
     built = set(artifact_dirs(main_job))
-    stages = {
-        p.parent.name for p in (main_job / "artifacts").glob("*/*") if p.name not in trained and p.is_dir()
-    }
+    stages = new_stages(main_job, trained)
     assert stages == {"records"}  # the corrupted streams' records; nothing trained
     out = main_job / "reports" / "robustness"
     tidy = pd.read_csv(out / "tables" / "robustness.csv")
@@ -305,14 +314,13 @@ def test_the_robustness_study_without_a_main_job_says_to_run_it(tmp_path, monkey
         uavfuse("run", "experiment=smoke", "task=robustness", "degrade=[visible]")
     assert exit_info.value.code == 1
     error = capsys.readouterr().err
-    assert "the robustness study retrains nothing: run the main job first (make run)" in error
+    assert "study smoke, seed 0: its trained streams not in " in error and "; make run" in error
     assert not (tmp_path / "artifacts").exists() or not any((tmp_path / "artifacts").glob("*/*"))
 
 
 def test_detect_on_a_test_sequence_decides_what_the_evaluation_decided(main_job, capsys):
-    cfg = compose_study(["experiment=smoke"])
-    records = train_seed(cfg, 0, ArtifactStore(cfg.paths.artifacts, read_only=True)).records["test"]
-    tables = {m: read_records(a.path) for m, a in records.items()}
+    trained = TrainedSeed.open(main_job / "artifacts", "smoke", 0)
+    tables = {m: read_records(trained.records("test", m).path) for m in ("infrared", "visible")}
     sequence = sorted(tables["infrared"]["sequence"].unique())[0]
     folder = main_job / "data" / "synth" / "tiny" / "test" / sequence
     out = main_job / "detect"
@@ -342,17 +350,52 @@ def test_detect_on_a_test_sequence_decides_what_the_evaluation_decided(main_job,
     assert [rows[t]["u"] for t in paired.frame] == pytest.approx(decided.uncertainty.tolist(), abs=1e-4)
 
 
+def test_a_copied_study_opens_elsewhere_whatever_the_code_version_precision_and_device(
+    main_job, tmp_path, monkeypatch
+):
+    copy, elsewhere = tmp_path / "copy", tmp_path / "elsewhere"
+    shutil.copytree(main_job / "artifacts", copy / "artifacts")
+    shutil.copy(main_job / "mlflow.db", copy / "mlflow.db")
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    monkeypatch.delenv("UAVFUSE_ROOT")
+    folder = sorted((main_job / "data" / "synth" / "tiny" / "test").iterdir())[0]
+    evaluated = runs(main_job, "smoke")
+    cell = evaluated[
+        (evaluated["tags.fusion"] == "dbf")
+        & (evaluated["tags.seed"] == "0")
+        & (evaluated["tags.encoding"] == "vacuous")
+        & (evaluated["tags.theta_cls"] == "auto")
+    ]
+
+    def detect(out, *overrides):
+        study_overrides = ",".join(f'"{o}"' for o in (f"paths.root={copy}", *overrides))
+        args = ("detect", f"sequence={folder}", "study=smoke", "device=cpu", "theta_cls=auto", "video=false")
+        uavfuse(*args, f"out={out}", f"study_overrides=[{study_overrides}]")
+        rows = map(json.loads, (out / "frames.jsonl").read_text().splitlines())
+        decided = [(r["frame"], r["emitted"], r["u"]) for r in rows]
+        return json.loads((out / "summary.json").read_text()), decided
+
+    summary, decided = detect(tmp_path / "copied")
+    assert summary["theta_cls"] == cell["metrics.val/theta_cls"].iloc[0]
+    assert all(path.startswith(str(copy)) for path in summary["weights"].values())
+    # a later code version, another precision answer and a GPU-trained study's accelerator change nothing
+    monkeypatch.setattr("uavfuse.study.evaluations.code_version", lambda: "edited")
+    monkeypatch.setattr("uavfuse.study.training.train_precision", lambda *a, **k: pytest.fail("recomputed"))
+    again, decided_again = detect(tmp_path / "again", "trainer.accelerator=gpu", "train.precision=bf16-mixed")
+    assert again["theta_cls"] == summary["theta_cls"] and again["weights"] == summary["weights"]
+    assert decided_again == decided
+
+
 def test_detect_runs_one_stream_from_weight_files_and_refuses_bad_input(main_job, capsys, tmp_path):
     folder = sorted((main_job / "data" / "synth" / "tiny" / "test").iterdir())[0]
-    cfg = compose_study(["experiment=smoke"])
-    store = ArtifactStore(cfg.paths.artifacts, read_only=True)
-    weights = train_stream(stream_cfg(cfg, "infrared"), "infrared", 0, store)
+    weights = TrainedSeed.open(main_job / "artifacts", "smoke", 0).detector("infrared")
     out = tmp_path / "ir"
     uavfuse(
         "detect",
         f"infrared={folder / 'infrared.mp4'}",
         "study=smoke",
-        f"weights.infrared={weights['evidential'].path / 'weights.pt'}",
+        f"weights.infrared={weights.path / 'weights.pt'}",
         "theta_cls=0.5",
         "video=false",
         f"out={out}",
@@ -379,9 +422,7 @@ def detect_track_job(main_job):
 def test_the_detect_track_study_trains_trackers_once_and_writes_its_report(detect_track_job, capsys):
     main_job, trained = detect_track_job
     built = set(artifact_dirs(main_job))
-    stages = {
-        p.parent.name for p in (main_job / "artifacts").glob("*/*") if p.name not in trained and p.is_dir()
-    }
+    stages = new_stages(main_job, trained)
     assert stages == {"records", *(f"tracker_{s}" for s in ("siamcar", "gaussian", "evidential", "verify"))}
     out = main_job / "reports" / "detect_track"
     tidy = pd.read_csv(out / "tables" / "detect_track.csv")

@@ -60,11 +60,12 @@ from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.report.render import write_table
 from uavfuse.staging import staged_dir
-from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
+from uavfuse.study.artifacts import Artifact, ArtifactStore
 from uavfuse.study.driver import check_dataset, log_report_run
 from uavfuse.study.inference import infer_stream
-from uavfuse.study.streams import stream_cfg, train_seed
-from uavfuse.study.training import parse_settings, train_stream
+from uavfuse.study.streams import stream_cfg
+from uavfuse.study.trained import TrainedSeed, write_detect_track
+from uavfuse.study.training import parse_settings
 from uavfuse.study.workers import run_in_workers
 
 TRACKING = ("detect_track_peak", "detect_track_verify")
@@ -83,16 +84,9 @@ class DetectTrackResult:
 
 
 def _main_job(cfg: DictConfig, seed: int) -> tuple[dict[str, Artifact], dict[str, dict[str, Artifact]]]:
-    store = ArtifactStore(cfg.paths.artifacts, read_only=True)
-    try:
-        weights = {m: train_stream(stream_cfg(cfg, m), m, seed, store)["evidential"] for m in FUSION_ORDER}
-        records = train_seed(cfg, seed, store).records
-    except MissingArtifactError as err:
-        raise ConfigError(
-            f"{cfg.paths.artifacts}: the main job's trained streams for seed {seed} are missing ({err}); "
-            "the detect-track study reuses the main job's detectors: run the main job first (make run)"
-        ) from err
-    return weights, records
+    """``seed``'s detectors and records of the main job, opened from the study's manifest."""
+    trained = TrainedSeed.open(cfg.paths.artifacts, cfg.study, seed)
+    return {m: trained.detector(m) for m in FUSION_ORDER}, trained.seed_artifacts().records
 
 
 def _data_cfg(cfg: DictConfig, modality: str, root: Path) -> DictConfig:
@@ -297,6 +291,16 @@ def run_detect_track(cfg: DictConfig) -> DetectTrackResult:
             )
             report.histogram_figure(samples, title, tmp / "figures" / f"signals_{config}_{method}.png")
         (tmp / "findings.md").write_text(report.findings(rows, about, list(dt.methods)), encoding="utf-8")
+    for seed in seeds:  # what `uavfuse detect tracking=` opens: the trackers, thresholds on default val
+        thresholds = [
+            {k: v for k, v in t.items() if k not in ("seed", "data")}
+            for res in results
+            for t in res["thresholds"]
+            if t["seed"] == seed and t["data"] == "default"
+        ]
+        trackers = {m: streams[seed][m]["trackers"] for m in FUSION_ORDER}
+        detectors, _ = _main_job(cfg, seed)
+        write_detect_track(cfg.paths.artifacts, cfg.study, seed, trackers, detectors, thresholds)
     params = {"detect_track": OmegaConf.to_container(dt, resolve=True)}
     run_id = log_report_run(cfg, "detect_track", out, params)
     say(f"[detect-track] report    {out}")

@@ -1,7 +1,8 @@
 """The records a robustness study reads: the main job's, and each corrupted stream's, per seed.
 
-Everything the main job trained is looked up in a read-only artifact store, so this study retrains
-nothing: a missing detector, gate or clean records is an error that says to run the main job first.
+Everything the main job trained is opened from the study's manifest (:mod:`uavfuse.study.trained`), so
+this study retrains nothing: a missing detector, gate or clean records is an error that says to run the
+main job first.
 The corrupted streams' records (:func:`uavfuse.study.inference.infer_stream` under a
 :class:`~uavfuse.degrade.Degradation`, every ``frame_stride``-th record frame) are artifacts of their
 own, built once in ``workers`` spawned processes and reused by a rerun.
@@ -19,14 +20,14 @@ from omegaconf import DictConfig
 
 from uavfuse.console import ProgressLine
 from uavfuse.degrade import Degradation
-from uavfuse.errors import ConfigError
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.robustness.conditions import Condition
 from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
-from uavfuse.study.streams import stream_cfg, train_seed
-from uavfuse.study.training import Settings, parse_settings, train_stream
+from uavfuse.study.streams import stream_cfg
+from uavfuse.study.trained import TrainedSeed
+from uavfuse.study.training import Settings, parse_settings
 from uavfuse.study.workers import run_in_workers
 
 
@@ -54,16 +55,11 @@ class SeedInputs:
 
 
 def trained_inputs(cfg: DictConfig, seed: int, encodings: Sequence[str]) -> SeedInputs:
-    """``seed``'s artifacts of the main job; ConfigError (naming the artifact root) if any is missing."""
-    store = ArtifactStore(cfg.paths.artifacts, read_only=True)
-    try:
-        weights = {m: train_stream(stream_cfg(cfg, m), m, seed, store)["evidential"] for m in cfg.modalities}
-        seed_artifacts = train_seed(cfg, seed, store, gate_encodings=encodings)
-    except MissingArtifactError as err:
-        raise ConfigError(
-            f"{cfg.paths.artifacts}: the main job's trained streams for seed {seed} are missing ({err}); "
-            "the robustness study retrains nothing: run the main job first (make run)"
-        ) from err
+    """``seed``'s artifacts of the main job, opened from the study's manifest (a MissingTrainedError
+    naming what is missing and the command that builds it)."""
+    trained = TrainedSeed.open(cfg.paths.artifacts, cfg.study, seed)
+    seed_artifacts = trained.seed_artifacts(encodings)
+    weights = {m: trained.detector(m) for m in cfg.modalities}
     return SeedInputs(seed, weights, seed_artifacts.records, seed_artifacts.gates)
 
 

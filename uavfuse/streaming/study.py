@@ -4,17 +4,16 @@ What the command uses, all looked up read-only (it trains and evaluates nothing)
 
 - the study: ``experiments/<study>.yaml`` composed with ``study_overrides``, for its input sizes, its
   confidence threshold, its architecture and where its artifacts and MLflow database are;
-- the detectors: the study's evidential-stage weights of ``seed`` for each stream (the artifact store), or
+- the detectors: the study's evidential-stage weights of ``seed`` for each stream (its manifest), or
   ``weights.<modality>`` files loaded into the study's architecture. A file must hold every tensor of
   that network, heads included (an evidential-stage state_dict): any other variant is an error naming it;
-- θ_cls: ``auto`` reads the θ the study's evaluation calibrated on val for this method, λ and encoding:
-  the FINISHED MLflow run with the identity the main job gives that evaluation on these artifacts
-  (:func:`uavfuse.study.evaluations.evaluated_theta`); a number is used as given. Explicit weight files
-  need a number, since the study never evaluated them;
+- θ_cls: ``auto`` reads the θ the study's evaluation calibrated on val for this method, λ and encoding,
+  recorded in the study's manifest (:mod:`uavfuse.study.trained`); a number is used as given. Explicit
+  weight files need a number, since the study never evaluated them;
 - the gate MLP (``method=gated``): the study's gate of ``seed`` for the encoding;
-- with ``tracking=peak|verify``: the detect-track study's trackers of ``seed`` (artifacts) and its
-  switching thresholds for this method (``<detect_track.out>/tables/thresholds.csv``, default data):
-  the frames are then decided by detect-track (:class:`uavfuse.fusion.detect_track.DetectTrack`), the loop
+- with ``tracking=peak|verify``: the detect-track study's trackers of ``seed`` and its switching
+  thresholds for this method on the default data (the manifest's ``detect_track`` part): the frames are
+  then decided by detect-track (:class:`uavfuse.fusion.detect_track.DetectTrack`), the loop
   that study runs, and ``frames.jsonl`` and the video show each frame's state.
 
 The run itself is :func:`uavfuse.streaming.run.run_detect`.
@@ -27,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pandas as pd
 from hydra import compose
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig
@@ -36,7 +34,7 @@ from uavfuse.config import check_study_config
 from uavfuse.console import say
 from uavfuse.data.stream import resolve_img_size
 from uavfuse.detect_track.study import CONFIG_STAGE
-from uavfuse.detect_track.trackers import load_tracker, train_trackers
+from uavfuse.detect_track.trackers import load_tracker
 from uavfuse.detector import YOLOv5, load_yolov5_state_dict, resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.job import check_theta
@@ -53,10 +51,10 @@ from uavfuse.fusion.switching import Thresholds
 from uavfuse.streaming.inputs import PairedInput, open_sequence, open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import rule_label, run_detect
-from uavfuse.study.artifacts import ArtifactStore, MissingArtifactError
-from uavfuse.study.evaluations import EvalJob, eval_config, evaluated_theta
-from uavfuse.study.streams import stream_cfg, train_seed
-from uavfuse.study.training import baseline_model, load_gate, load_stage_model, parse_settings, train_stream
+from uavfuse.study.evaluations import eval_config
+from uavfuse.study.streams import stream_cfg
+from uavfuse.study.trained import TrainedSeed
+from uavfuse.study.training import baseline_model, load_gate, load_stage_model, parse_settings
 from uavfuse.tracker.runtime import VERIFICATIONS, StreamTracker
 
 OWN_METHOD = {modality: method for method, modality in STREAM_METHODS.items()}
@@ -121,17 +119,10 @@ def file_detector(study: DictConfig, modality: str, path: str) -> YOLOv5:
     return net.eval()
 
 
-def _study_store(study: DictConfig, what: str, err: MissingArtifactError) -> ConfigError:
-    return ConfigError(
-        f"{study.paths.artifacts}: {what} of study {study.study} are missing ({err}); detect trains nothing: "
-        "run the main job first (make run), or pass weights.visible= / weights.infrared= and theta_cls="
-    )
-
-
-def detectors(cfg: DictConfig, study: DictConfig, streams: tuple[str, ...], store: ArtifactStore):
-    """``({modality: network}, {modality: where its weights are}, {modality: artifact} or None)``: the
-    ``weights.*`` files when given for every stream, else the study's evidential-stage artifacts of
-    ``cfg.seed``."""
+def detectors(cfg: DictConfig, study: DictConfig, streams: tuple[str, ...]):
+    """``({modality: network}, {modality: where its weights are}, the opened seed or None)``: the
+    ``weights.*`` files when given for every stream, else the evidential-stage detectors of ``cfg.seed``
+    in the study's manifest."""
     files = {m: cfg.weights.get(m) for m in streams}
     if all(files.values()):
         paths = {m: Path(files[m]).expanduser() for m in streams}
@@ -139,49 +130,37 @@ def detectors(cfg: DictConfig, study: DictConfig, streams: tuple[str, ...], stor
         return models, {m: str(path) for m, path in paths.items()}, None
     if any(files.values()):
         raise ConfigError(f"weights: give a file for every stream the method reads ({list(streams)}) or none")
-    seed = int(cfg.seed)
-    try:
-        trained = {m: train_stream(stream_cfg(study, m), m, seed, store)["evidential"] for m in streams}
-    except MissingArtifactError as err:
-        raise _study_store(study, f"the trained detectors of seed {seed}", err) from err
+    trained = TrainedSeed.open(study.paths.artifacts, study.study, int(cfg.seed))
+    artifacts = {m: trained.detector(m) for m in streams}
     return (
-        {m: load_stage_model(a) for m, a in trained.items()},
-        {m: str(a.path) for m, a in trained.items()},
+        {m: load_stage_model(a) for m, a in artifacts.items()},
+        {m: str(a.path) for m, a in artifacts.items()},
         trained,
     )
 
 
-def study_rule(cfg: DictConfig, study: DictConfig, method: str, store: ArtifactStore) -> tuple[Rule, str]:
-    """The decision rule and where its θ_cls came from (``given`` or ``mlflow run <id>``); θ ``auto`` and
-    the ``gated`` method's gate need the study's own detectors (no ``weights.*`` files)."""
-    theta, seed = check_theta(cfg.theta_cls), int(cfg.seed)
+def study_rule(
+    cfg: DictConfig, study: DictConfig, method: str, trained: TrainedSeed | None
+) -> tuple[Rule, str]:
+    """The decision rule and where its θ_cls came from (``given`` or ``mlflow run <id>``, the study's
+    evaluation that calibrated it); θ ``auto`` and the ``gated`` method's gate need the study's own
+    detectors (no ``weights.*`` files)."""
+    theta = check_theta(cfg.theta_cls)
     gate, source = None, "given"
     look_up = theta is None and cfg.tracking is None  # detect-track's thresholds replace the output gate
     if theta is None and not look_up:
         source = "not used (detect-track decides)"
     if method == "gated" or look_up:
-        if any(cfg.weights.get(m) for m in ("visible", "infrared")):
+        if trained is None:
             raise ConfigError(
                 "with weights.* files pass theta_cls=<number> and a method other than gated: the study's "
                 "calibrated θ and its gate belong to its own detectors"
             )
-        encodings = [cfg.encoding] if method == "gated" else []
-        try:
-            seed_artifacts = train_seed(study, seed, store, gate_encodings=encodings)
-        except MissingArtifactError as err:
-            raise _study_store(study, f"the records and gate of seed {seed}", err) from err
         if method == "gated":
-            gate = load_gate(seed_artifacts.gate(cfg.encoding))
+            gate = load_gate(trained.gate(cfg.encoding))
         if look_up:
             lam = float(cfg.lam) if method in LAMBDA_METHODS else float(eval_config(study).default_lambda)
-            found = evaluated_theta(study, EvalJob(seed, method, lam, cfg.encoding), seed_artifacts)
-            if found is None:
-                raise ConfigError(
-                    f"theta_cls=auto: {study.logger.tracking_uri} has no finished evaluation of study "
-                    f"{study.study} for seed {seed}, method {method}, λ {lam:g}, encoding {cfg.encoding} "
-                    "with θ calibrated on val; run the main job (make run) or pass theta_cls=<number>"
-                )
-            theta, run_id = found
+            theta, run_id = trained.theta(method, lam, cfg.encoding)
             source = f"mlflow run {run_id}"
     theta = None if theta is None else float(theta)
     return Rule(method, theta, float(cfg.lam), cfg.encoding, gate, eval_config(study).acc_variant), source
@@ -196,10 +175,9 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
     if isinstance(cfg.batch_size, bool) or int(cfg.batch_size) < 1:
         raise ConfigError(f"batch_size must be >= 1, got {cfg.batch_size!r}")
     study = study_config(cfg.study, list(cfg.study_overrides))
-    store = ArtifactStore(study.paths.artifacts, read_only=True)
     streams = required_modalities(method, tuple(source.streams))
-    models, weights, trained = detectors(cfg, study, streams, store)
-    rule, theta_source = study_rule(cfg, study, method, store)
+    models, weights, trained = detectors(cfg, study, streams)
+    rule, theta_source = study_rule(cfg, study, method, trained)
     device = resolve_device(cfg.device or study.trainer.accelerator)
     detector = StreamingDetector(
         models,
@@ -214,7 +192,7 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
         f"[detect] {source.name}: {source.num_frames} paired frames of {', '.join(streams)}; "
         f"{rule_label(rule)} ({theta_source}); detectors of {origin}"
     )
-    tracking = None if cfg.tracking is None else detect_track(cfg, study, rule, store, trained, device)
+    tracking = None if cfg.tracking is None else detect_track(cfg, rule, trained, streams, device)
     about = {"study": study.study, "seed": int(cfg.seed), "weights": weights, "theta_source": theta_source}
     about.update(device=str(device), tracking=cfg.tracking)
     if tracking is not None:
@@ -232,40 +210,23 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
 
 
 def detect_track(
-    cfg: DictConfig, study: DictConfig, rule: Rule, store: ArtifactStore, trained, device
+    cfg: DictConfig, rule: Rule, trained: TrainedSeed | None, streams: tuple[str, ...], device
 ) -> DetectTrack:
     """Detect-track of ``rule.method`` with the detect-track study's trackers of ``cfg.seed`` for
-    ``cfg.tracking`` (``peak`` / ``verify``) and its thresholds calibrated on default val
-    (``<detect_track.out>/tables/thresholds.csv``)."""
+    ``cfg.tracking`` (``peak`` / ``verify``) and its thresholds calibrated on default val (both from the
+    study's manifest)."""
     if cfg.tracking not in VERIFICATIONS:
         raise ConfigError(f"tracking must be null or one of {VERIFICATIONS}, got {cfg.tracking!r}")
     if trained is None:
         raise ConfigError(
             "tracking= needs the study's own detectors (its trackers are built on them), not weights.*"
         )
-    configuration, seed = f"detect_track_{cfg.tracking}", int(cfg.seed)
-    path = Path(study.detect_track.out) / "tables" / "thresholds.csv"
-    if not path.is_file():
-        raise ConfigError(
-            f"{path}: missing; tracking= needs the detect-track study (make run EXP=detect_track)"
-        )
-    table = pd.read_csv(path)
-    row = table[
-        (table.seed == seed)
-        & (table.data == "default")
-        & (table.method == rule.method)
-        & (table.configuration == configuration)
-    ]
-    if row.empty:
-        raise ConfigError(f"{path}: no thresholds for seed {seed}, method {rule.method}, {configuration}")
-    thresholds = Thresholds(**{f.name: float(row.iloc[0][f.name]) for f in dataclasses.fields(Thresholds)})
+    configuration = f"detect_track_{cfg.tracking}"
+    thresholds = Thresholds(**trained.thresholds(rule.method, configuration))
     trackers = {}
-    for m, detector in trained.items():
-        try:
-            stage = train_trackers(study, m, seed, detector, store)[CONFIG_STAGE[configuration]]
-        except MissingArtifactError as err:
-            raise _study_store(study, f"the detect-track trackers of seed {seed}", err) from err
-        trackers[m] = StreamTracker(load_tracker(stage, detector), device, cfg.tracking)
+    for m in streams:
+        stage = trained.trackers(m)[CONFIG_STAGE[configuration]]
+        trackers[m] = StreamTracker(load_tracker(stage, trained.detector(m)), device, cfg.tracking)
     return DetectTrack(
         rule.method, thresholds, trackers, lam=rule.lam, encoding=rule.encoding, gate=rule.gate
     )

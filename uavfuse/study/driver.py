@@ -48,10 +48,12 @@ from uavfuse.study.mlflow_runs import (
     run_identity,
     start_run,
 )
-from uavfuse.study.streams import SeedArtifacts, build_streams, paired_splits, stream_cfg, train_seed
-from uavfuse.study.training import load_gate, load_stage_model, train_stream
+from uavfuse.study.streams import build_streams, paired_splits, train_seed
+from uavfuse.study.trained import MissingTrainedError, SeedArtifacts, TrainedSeed
+from uavfuse.study.training import load_gate, load_stage_model
 
 PARENT_FILE = "mlflow_parent_run_id"
+BENCH_ENCODING = "vacuous"
 PHASES = ("all", "train", "eval")
 
 
@@ -103,13 +105,20 @@ def run_study(cfg: DictConfig, store: ArtifactStore, tracking: Tracking) -> Trac
     cfg = nested_training(cfg, tracking)
     build_streams(cfg, store)
     for seed in cfg.seeds:
-        seed_artifacts = train_seed(cfg, int(seed), store, gate_encodings=gate_encodings(ev))
+        seed_artifacts = _seed_artifacts(cfg, int(seed), store, gate_encodings(ev))
         load_splits = functools.cache(functools.partial(paired_splits, seed_artifacts))  # read if needed
         seed_jobs = [j for j in jobs if j.seed == seed]
         runs = [run_evaluation(cfg, job, seed_artifacts, tracking, load_splits) for job in seed_jobs]
         ran = sum(run is not None for run in runs)
         say(f"[seed {seed}] evaluations  {ran} run, {len(seed_jobs) - ran} already in MLflow (skipped)")
     return tracking
+
+
+def _seed_artifacts(cfg: DictConfig, seed: int, store: ArtifactStore, encodings: list[str]) -> SeedArtifacts:
+    """A training phase trains (or reuses) ``seed``; an evaluation phase (read-only store) opens it."""
+    if store.read_only:
+        return TrainedSeed.open(store.root, cfg.study, seed).seed_artifacts(encodings)
+    return train_seed(cfg, seed, store, gate_encodings=encodings)
 
 
 def expected_runs(cfg: DictConfig) -> list[dict[str, object]]:
@@ -130,19 +139,22 @@ def build_study_report(cfg: DictConfig, expected: list[dict[str, object]] | None
 def bench_study(cfg: DictConfig, tracking: Tracking) -> BenchResult | None:
     """Time every method end to end with the first seed's trained streams; logs a ``kind=bench`` run.
     A bench of the same networks, settings and device that already has a FINISHED run is not run
-    again (returns None): a rerun with nothing to do adds no run."""
-    store = ArtifactStore(cfg.paths.artifacts)
+    again (returns None): a rerun with nothing to do adds no run. The seed's trained ``vacuous`` gate is
+    timed for ``gated`` when the study trained one (an untrained one costs the same)."""
     seed = int(cfg.seeds[0])
-    cfg = nested_training(cfg, tracking)
-    weights = {m: train_stream(stream_cfg(cfg, m), m, seed, store)["evidential"] for m in cfg.modalities}
-    gate = train_seed(cfg, seed, store, gate_encodings=["vacuous"]).gate("vacuous")
+    trained = TrainedSeed.open(cfg.paths.artifacts, cfg.study, seed)
+    weights = {m: trained.detector(m) for m in cfg.modalities}
+    try:
+        gate = trained.gate(BENCH_ENCODING)
+    except MissingTrainedError:
+        gate = None
     settings = {
         "bench": OmegaConf.to_container(cfg.bench, resolve=True),
         "methods": list(eval_config(cfg).methods),
         "img_size": OmegaConf.to_container(cfg.img_size, resolve=True),
         "device": device_name(resolve_device(cfg.trainer.accelerator)),
     }
-    inputs = {**{m: a.key for m, a in weights.items()}, "gate": gate.key}
+    inputs = {m: a.key for m, a in weights.items()} | ({} if gate is None else {"gate": gate.key})
     identity = run_identity(tracking.experiment, seed, settings, inputs, "bench")
     existing = finished_run(tracking.uri, tracking.experiment_id, identity)
     if existing:
@@ -159,7 +171,7 @@ def bench_study(cfg: DictConfig, tracking: Tracking) -> BenchResult | None:
         warmup=int(cfg.bench.warmup),
         repeats=int(cfg.bench.repeats),
         methods=eval_config(cfg).methods,
-        gate=load_gate(gate),
+        gate=None if gate is None else load_gate(gate),
     )
     tags = {"seed": seed, "identity": identity}
     log_bench(result, tracking.uri, tracking.experiment_id, tracking.parent_run_id, tags)
@@ -240,6 +252,8 @@ def bench_only(cfg: DictConfig) -> BenchResult | None:
     None when an identical bench run exists."""
     ensure_dataset(cfg)
     with study_tracking(cfg) as tracking:
+        store = ArtifactStore(cfg.paths.artifacts)
+        train_seed(nested_training(cfg, tracking), int(cfg.seeds[0]), store, gate_encodings=[BENCH_ENCODING])
         return bench_study(cfg, tracking)
 
 

@@ -13,7 +13,6 @@ import itertools
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from mlflow.tracking import MlflowClient
@@ -37,7 +36,8 @@ from uavfuse.study.mlflow_runs import (
     mark_requested,
     run_identity,
 )
-from uavfuse.study.streams import SeedArtifacts, paired_splits
+from uavfuse.study.streams import paired_splits
+from uavfuse.study.trained import SeedArtifacts, write_theta
 from uavfuse.study.training import load_gate
 
 log = logging.getLogger(__name__)
@@ -142,7 +142,8 @@ def run_evaluation(
     full evaluation settings (:func:`eval_settings`), the input artifact keys and the evaluation
     code's version; an identity with a FINISHED run is not evaluated again (returns None), and that
     run is marked as requested now, so the report takes it as its cell's latest. ``load_splits``
-    gives the paired records (default: read them), called only when the job is evaluated."""
+    gives the paired records (default: read them), called only when the job is evaluated. A job with
+    θ_cls calibrated on val (``auto``) records that θ in the study's manifest, evaluated or not."""
     ev = eval_config(cfg)
     settings = eval_settings(job, ev)
     inputs = seed_artifacts.input_keys(SPLITS, job.encoding, job.method)
@@ -152,6 +153,8 @@ def run_evaluation(
     if existing:
         mark_requested(tracking.uri, existing)
         log.debug("evaluation %s exists (run %s), skipped", job, existing)
+        theta = MlflowClient(tracking.uri).get_run(existing).data.metrics[f"{CALIBRATION_SPLIT}/theta_cls"]
+        _record_theta(cfg, job, theta, inputs, existing)
         return None
     splits = load_splits() if load_splits is not None else paired_splits(seed_artifacts)
     gate = load_gate(seed_artifacts.gate(job.encoding)) if job.method == "gated" else None
@@ -175,7 +178,7 @@ def run_evaluation(
         "identity": identity,
     }
     params = {"eval": {**settings, "code_version": version}, "inputs": inputs}
-    return log_evaluation(
+    run_id = log_evaluation(
         tracking.uri,
         tracking.experiment_id,
         evaluation,
@@ -184,24 +187,23 @@ def run_evaluation(
         parent_run_id=tracking.parent_run_id,
         records={f"{s}/{m}": a for s in SPLITS for m, a in seed_artifacts.records[s].items()},
     )
+    _record_theta(cfg, job, evaluation.metrics[f"{CALIBRATION_SPLIT}/theta_cls"], inputs, run_id)
+    return run_id
 
 
-def evaluated_theta(cfg: DictConfig, job: EvalJob, seed_artifacts: SeedArtifacts) -> tuple[float, str] | None:
-    """The θ_cls that ``job``'s FINISHED evaluation run (θ calibrated on val, ``theta_cls=auto``) chose,
-    and that run's id: the run with exactly the identity :func:`run_evaluation` gives the job on these
-    artifacts with this code. None when the study's MLflow has no such run; a missing database is not
-    created."""
-    uri = str(cfg.logger.tracking_uri)
-    if uri.startswith("sqlite:///") and not Path(uri.removeprefix("sqlite:///")).is_file():
-        return None
-    experiment = MlflowClient(uri).get_experiment_by_name(cfg.study)
-    if experiment is None:
-        return None
-    ev = dataclasses.replace(eval_config(cfg), theta_cls="auto")
-    job = dataclasses.replace(job, theta_cls="auto")
-    inputs = seed_artifacts.input_keys(SPLITS, job.encoding, job.method)
-    identity = run_identity(cfg.study, job.seed, eval_settings(job, ev), inputs, code_version())
-    run_id = finished_run(uri, experiment.experiment_id, identity)
-    if run_id is None:
-        return None
-    return float(MlflowClient(uri).get_run(run_id).data.metrics[f"{CALIBRATION_SPLIT}/theta_cls"]), run_id
+def _record_theta(
+    cfg: DictConfig, job: EvalJob, theta: float, inputs: Mapping[str, str], run_id: str
+) -> None:
+    """The manifest's ``theta-<method>-<λ>-<encoding>`` part of a job whose θ was calibrated on val."""
+    if job.theta_cls == "auto":
+        write_theta(
+            cfg.paths.artifacts,
+            cfg.study,
+            job.seed,
+            job.method,
+            job.lam,
+            job.encoding,
+            theta=theta,
+            inputs=inputs,
+            run_id=run_id,
+        )

@@ -8,8 +8,7 @@ then collects (or builds, in process) a seed's records on every split and a gate
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -20,6 +19,8 @@ from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
+from uavfuse.study.mlflow_runs import git_sha
+from uavfuse.study.trained import SeedArtifacts, write_gate, write_streams
 from uavfuse.study.training import parse_settings, train_gate, train_precision, train_stream
 from uavfuse.study.workers import run_in_workers
 
@@ -35,41 +36,15 @@ def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
     return OmegaConf.merge(OmegaConf.create(sized), stream_overrides(cfg, modality))
 
 
-@dataclass(frozen=True)
-class SeedArtifacts:
-    """What evaluation of one seed consumes: records[split][modality] and the gate per encoding (a gate
-    learns from beliefs under one encoding and is applied under that encoding only)."""
-
-    records: Mapping[str, Mapping[str, Artifact]]
-    gates: Mapping[str, Artifact]
-
-    def input_keys(self, splits: Sequence[str], encoding: str, method: str) -> dict[str, str]:
-        """The artifact keys an evaluation of ``method`` under ``encoding`` reads."""
-        keys = {f"{s}/{m}": a.key for s in splits for m, a in self.records[s].items()}
-        if method == "gated":
-            keys["gate"] = self.gate(encoding).key
-        return keys
-
-    def gate(self, encoding: str) -> Artifact:
-        if encoding not in self.gates:
-            raise ConfigError(f"no gate trained for encoding {encoding!r} (trained: {sorted(self.gates)})")
-        return self.gates[encoding]
-
-    def seconds_per_frame(self, split: str) -> dict[str, float]:
-        """Each stream's record inference wall time per frame on ``split`` (its artifact's meta)."""
-        out = {}
-        for modality, artifact in self.records[split].items():
-            result = artifact.meta["result"]
-            out[modality] = float(result["seconds"]) / max(int(result["frames"]), 1)
-        return out
-
-
-def build_stream(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> dict[str, Artifact]:
-    """One stream's stages, then its records on every split (reused if present): {split: records}."""
+def build_stream(
+    cfg: DictConfig, modality: str, seed: int, store: ArtifactStore
+) -> tuple[dict[str, Artifact], dict[str, Artifact]]:
+    """One stream's stages, then its records on every split (reused if present): ``({stage: artifact},
+    {split: records})``."""
     scfg = stream_cfg(cfg, modality)
     stages = train_stream(scfg, modality, seed, store)
     weights = stages["evidential"]
-    return {split: infer_stream(scfg, modality, split, weights, store) for split in RECORD_SPLITS}
+    return stages, {split: infer_stream(scfg, modality, split, weights, store) for split in RECORD_SPLITS}
 
 
 def stream_is_built(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> bool:
@@ -114,12 +89,24 @@ def train_seed(
     cfg: DictConfig, seed: int, store: ArtifactStore, *, gate_encodings: Sequence[str] = ()
 ) -> SeedArtifacts:
     """Both streams' stages and records on every split, then one gate per encoding in
-    ``gate_encodings``, for ``seed`` (reused if present)."""
+    ``gate_encodings``, for ``seed`` (reused if present); each recorded in the study's manifest
+    (:mod:`uavfuse.study.trained`), from which everything outside training opens them."""
     records: dict[str, dict[str, Artifact]] = {s: {} for s in RECORD_SPLITS}
+    stages, trained = {}, {}
     for modality in cfg.modalities:
-        for split, artifact in build_stream(cfg, modality, seed, store).items():
+        stages[modality], by_split = build_stream(cfg, modality, seed, store)
+        for split, artifact in by_split.items():
             records[split][modality] = artifact
+        trained[modality] = {
+            "precision": stages[modality]["evidential"].meta["result"]["precision"],
+            "accelerator": cfg.trainer.accelerator,
+            "git_sha": git_sha(),
+        }
     gates = {e: train_gate(cfg, seed, records["train"], store, encoding=e) for e in gate_encodings}
+    if not store.read_only:
+        write_streams(store.root, cfg.study, seed, stages, records, trained)
+        for encoding, gate in gates.items():
+            write_gate(store.root, cfg.study, seed, encoding, gate, records["train"])
     return SeedArtifacts(records, gates)
 
 
