@@ -377,6 +377,8 @@ def test_a_copied_study_opens_elsewhere_whatever_the_code_version_precision_and_
         return json.loads((out / "summary.json").read_text()), decided
 
     summary, decided = detect(tmp_path / "copied")
+    how = TrainedSeed.open(copy / "artifacts", "smoke", 0).trained("visible")
+    assert how["accelerator"] == "cpu" and how["git_sha"] not in ("", "unknown")
     assert summary["theta_cls"] == cell["metrics.val/theta_cls"].iloc[0]
     assert all(path.startswith(str(copy)) for path in summary["weights"].values())
     # a later code version, another precision answer and a GPU-trained study's accelerator change nothing

@@ -19,7 +19,6 @@ from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
-from uavfuse.study.mlflow_runs import git_sha
 from uavfuse.study.trained import SeedArtifacts, write_gate, write_streams
 from uavfuse.study.training import parse_settings, train_gate, train_precision, train_stream
 from uavfuse.study.workers import run_in_workers
@@ -97,11 +96,8 @@ def train_seed(
         stages[modality], by_split = build_stream(cfg, modality, seed, store)
         for split, artifact in by_split.items():
             records[split][modality] = artifact
-        trained[modality] = {
-            "precision": stages[modality]["evidential"].meta["result"]["precision"],
-            "accelerator": cfg.trainer.accelerator,
-            "git_sha": git_sha(),
-        }
+        result = stages[modality]["evidential"].meta["result"]  # as trained ("unknown": not kept then)
+        trained[modality] = {k: result.get(k, "unknown") for k in ("precision", "accelerator", "git_sha")}
     gates = {e: train_gate(cfg, seed, records["train"], store, encoding=e) for e in gate_encodings}
     if not store.read_only:
         write_streams(store.root, cfg.study, seed, stages, records, trained)

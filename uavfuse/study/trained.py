@@ -4,7 +4,8 @@ Each producer writes its own parts of a seed's manifest when its phase finishes,
 ``<artifacts>/manifests/<study>/seed-<seed>/<part>.json`` (a temp name, then a rename):
 
 - ``streams``: per modality the stage artifact keys (``baseline`` → ``gaussian`` → ``evidential``) and how
-  they were trained (``precision``, ``accelerator``, ``git_sha``), and the records' keys per split;
+  the evidential stage was trained (``precision``, ``accelerator``, ``git_sha``; ``unknown`` for a stage
+  trained before its artifact kept them), and the records' keys per split;
 - ``gate-<encoding>``: the gate's key and the train records it learnt from;
 - ``theta-<method>-<λ>-<encoding>``: the θ_cls its evaluation calibrated on val, the artifact keys it was
   calibrated on and its MLflow run id (one evaluation job writes one such part);
@@ -188,10 +189,10 @@ class TrainedSeed:
             raise self._missing(what, command)
         return self.parts[name]
 
-    def _artifact(self, stage: str, key: str, what: str) -> Artifact:
+    def _artifact(self, stage: str, key: str, what: str, command: str = MAIN_JOB) -> Artifact:
         found = self.store.find(stage, key)
         if found is None:
-            raise self._missing(f"{what} (artifact {stage}/{key})", MAIN_JOB, self.store.root)
+            raise self._missing(f"{what} (artifact {stage}/{key})", command, self.store.root)
         return found
 
     @property
@@ -210,7 +211,7 @@ class TrainedSeed:
         return self.stages(modality)["evidential"]
 
     def trained(self, modality: str) -> Mapping[str, Any]:
-        """How ``modality``'s stages were trained: ``precision``, ``accelerator``, ``git_sha``."""
+        """How ``modality``'s evidential stage was trained: ``precision``, ``accelerator``, ``git_sha``."""
         return self.parts[STREAMS]["trained"][modality]
 
     def records(self, split: str, modality: str) -> Artifact:
@@ -219,13 +220,10 @@ class TrainedSeed:
             raise self._missing(f"the {modality} records of {split}", MAIN_JOB)
         return self._artifact("records", keys[split][modality], f"the {modality} records of {split}")
 
-    def _train_keys(self) -> dict[str, str]:
-        return dict(self.parts[STREAMS]["records"]["train"])
-
     def gate(self, encoding: str) -> Artifact:
         """The gate trained on this seed's train records under ``encoding``."""
         part = self.parts.get(f"gate-{encoding}")
-        if part is None or part["inputs"] != self._train_keys():
+        if part is None or part["inputs"] != self.parts[STREAMS]["records"]["train"]:
             raise self._missing(f"a gate for encoding {encoding} trained on its records", MAIN_JOB)
         return self._artifact("gate", part["key"], f"the {encoding} gate")
 
@@ -264,7 +262,8 @@ class TrainedSeed:
         by_stage = self._detect_track()["trackers"].get(modality)
         if by_stage is None:
             raise self._missing(f"a {modality} tracker", DETECT_TRACK_JOB)
-        return {s: self._artifact(*ref, f"the {modality} tracker's {s} stage") for s, ref in by_stage.items()}
+        what = f"the {modality} tracker's {{}} stage"
+        return {s: self._artifact(*ref, what.format(s), DETECT_TRACK_JOB) for s, ref in by_stage.items()}
 
     def thresholds(self, method: str, configuration: str) -> dict[str, float]:
         """The switching thresholds of ``method`` under ``configuration`` (calibrated on default val)."""

@@ -429,6 +429,8 @@ def _fit_detector_stage(
         "steps_per_epoch": per_epoch,
         "val_ap50": module.last_val_ap50,
         "precision": precision,
+        "accelerator": settings.trainer.accelerator,
+        "git_sha": git_sha(),
         "train_images_per_s": throughput.rate,
         "train_seconds": seconds,
         "mlflow_run_id": None if logger is None else logger.run_id,
