@@ -80,6 +80,7 @@ bench: $(VENV)/.installed ## Run the speed benchmarks (numbers, not pass/fail)
 	$(PY) benchmarks/bench_train_step.py
 	$(PY) benchmarks/bench_loader.py
 	$(PY) benchmarks/bench_detect.py
+	$(PY) benchmarks/bench_detect_startup.py
 	$(PY) benchmarks/bench_tracker.py
 
 .PHONY: gpu-check

@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import functools
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from omegaconf import DictConfig
+if TYPE_CHECKING:
+    from omegaconf import DictConfig
 
+STARTED = time.perf_counter()  # when the command began: ``detect`` times its imports from here
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 STUDY_CONFIG = "config"  # the study's primary config (``conf/config.yaml``)
 
@@ -179,7 +183,7 @@ def detect(cfg: DictConfig) -> None:
     """``uavfuse detect``: stream a video pair (or a sequence folder) through a trained study."""
     from uavfuse.streaming.study import detect as run_detect
 
-    summary = run_detect(cfg)
+    summary = run_detect(cfg, started=STARTED)
     fps = summary["fps"]
     line = f"detect: {summary['frames']} frames, {summary['emitted_frames']} reported"
     line += f", {fps['end_to_end']:.1f} frames/s end to end ({fps['model']:.1f} in the networks)"

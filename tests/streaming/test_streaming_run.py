@@ -127,6 +127,7 @@ def test_batch_size_does_not_change_the_decisions_and_the_video_has_every_frame(
     capture.release()
     for summary in (one, three):  # time inside the networks ≤ the wall time, in every run of one detector
         assert summary["fps"]["end_to_end"] > 0 and summary["fps"]["model"] >= summary["fps"]["end_to_end"]
+        assert 0 < summary["first_batch_seconds"] < summary["seconds"]
 
 
 def _pair(folder, n):

@@ -12,11 +12,12 @@ Outputs (written into a temporary folder that becomes ``out/`` only when the run
   when it detected nothing); with detect-track also ``state`` (``DETECT`` or ``TRACK``: the branch that
   decided the frame, whose fused opinion and box the frame reports).
 - ``annotated.mp4`` (unless ``video`` is off): :mod:`uavfuse.streaming.annotate` per frame, ``mp4v``.
-- ``summary.json``: frames, wall seconds, ``fps.end_to_end`` (paired frames ÷ wall time from the first
-  decode to the last write) and ``fps.model`` (paired frames ÷ the time inside the networks' forward
-  passes), the rule (method, λ, encoding, θ_cls and where θ came from), ``acc`` (Anti-UAV Acc of the
-  sequence under the evaluation's protocol, null without labels), the number of reported frames and
-  whatever the caller adds under ``about`` (weights, device).
+- ``summary.json``: frames, wall seconds, ``first_batch_seconds`` (from the start of the run to the first
+  decided batch: readers started, first frames decoded, first forward pass), ``fps.end_to_end`` (paired
+  frames ÷ wall time from the first decode to the last write) and ``fps.model`` (paired frames ÷ the time
+  inside the networks' forward passes), the rule (method, λ, encoding, θ_cls and where θ came from),
+  ``acc`` (Anti-UAV Acc of the sequence under the evaluation's protocol, null without labels), the number
+  of reported frames and whatever the caller adds under ``about`` (weights, device).
 
 Drawing, encoding and writing run in a thread behind the detector (:class:`uavfuse.streaming.threads.Sink`),
 so they overlap the next batch's forward pass.
@@ -179,13 +180,15 @@ def run_detect(
     (module docs); returns the summary that ``summary.json`` holds."""
     out = Path(out).expanduser()
     started, model_started = time.perf_counter(), detector.clock.seconds
-    acc = None
+    acc = first_batch = None
     counter = Progress("detect", source.name, source.num_frames, "frames", show=progress, min_seconds=10.0)
     with staged_dir(out) as folder:
         writer = _Writer(folder, source, tuple(detector.models), rule_label(rule), video)
         try:
             with counter, Sink(writer, depth=2) as sink:
                 for decided in detector.decide(source, rule, batch_size, tracking):
+                    if first_batch is None:
+                        first_batch = time.perf_counter() - started
                     sink.put(decided)
                     acc = decided.acc if acc is None else acc + decided.acc
                     counter.advance(len(decided.emitted))
@@ -202,6 +205,7 @@ def run_detect(
             "frames": frames,
             "emitted_frames": writer.emitted,
             "seconds": seconds,
+            "first_batch_seconds": first_batch,
             "fps": {
                 "end_to_end": frames / seconds if seconds > 0 else None,
                 "model": frames / model_seconds if model_seconds > 0 else None,

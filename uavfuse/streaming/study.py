@@ -22,6 +22,7 @@ The run itself is :func:`uavfuse.streaming.run.run_detect`.
 from __future__ import annotations
 
 import dataclasses
+import time
 from pathlib import Path
 from typing import Any
 
@@ -166,8 +167,12 @@ def study_rule(
     return Rule(method, theta, float(cfg.lam), cfg.encoding, gate, eval_config(study).acc_variant), source
 
 
-def detect(cfg: DictConfig) -> dict[str, Any]:
-    """Run the command (module docs); returns the summary it wrote to ``<out>/summary.json``."""
+def detect(cfg: DictConfig, started: float | None = None) -> dict[str, Any]:
+    """Run the command (module docs); returns the summary it wrote to ``<out>/summary.json``. Its
+    ``startup_seconds`` times the start (``time.perf_counter`` seconds): ``imports`` from ``started`` (when
+    the command began, None: not timed) to this call, ``config`` the input and the study's config,
+    ``weights`` the networks, θ, gate and trackers (on the device); ``first_batch_seconds`` follows."""
+    entered = time.perf_counter()
     source = paired_input(cfg)
     method = choose_method(cfg.method, tuple(m for m in FUSION_ORDER if m in source.streams))
     if cfg.encoding not in ENCODINGS:
@@ -175,6 +180,7 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
     if isinstance(cfg.batch_size, bool) or int(cfg.batch_size) < 1:
         raise ConfigError(f"batch_size must be >= 1, got {cfg.batch_size!r}")
     study = study_config(cfg.study, list(cfg.study_overrides))
+    configured = time.perf_counter()
     streams = required_modalities(method, tuple(source.streams))
     models, weights, trained = detectors(cfg, study, streams)
     rule, theta_source = study_rule(cfg, study, method, trained)
@@ -197,6 +203,11 @@ def detect(cfg: DictConfig) -> dict[str, Any]:
     about.update(device=str(device), tracking=cfg.tracking)
     if tracking is not None:
         about["thresholds"] = dataclasses.asdict(tracking.switch.thresholds)
+    about["startup_seconds"] = {
+        "imports": None if started is None else entered - started,
+        "config": configured - entered,
+        "weights": time.perf_counter() - configured,
+    }
     return run_detect(
         source,
         detector,
