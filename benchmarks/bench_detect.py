@@ -33,7 +33,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from uavfuse.bench import cycle_frames, run_bench
-from uavfuse.config import register_configs
+from uavfuse.config import register_configs, stream_cfg
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.stream import resolve_img_size
 from uavfuse.detector import YOLOv5
@@ -41,9 +41,9 @@ from uavfuse.detector.precision import cpu_summary
 from uavfuse.streaming.inputs import open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import run_detect
-from uavfuse.study.streams import stream_cfg
+from uavfuse.study.networks import baseline_model, load_stage_model
 from uavfuse.study.trained import MissingTrainedError, TrainedSeed
-from uavfuse.study.training import baseline_model, load_stage_model, parse_settings
+from uavfuse.study.training import parse_settings
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 MODALITIES = ("visible", "infrared")

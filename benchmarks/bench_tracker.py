@@ -22,11 +22,10 @@ import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 
-from uavfuse.config import register_configs
-from uavfuse.detect_track.trackers import tracker_network
+from uavfuse.config import register_configs, stream_cfg
 from uavfuse.detector.precision import cpu_summary
-from uavfuse.study.streams import stream_cfg
-from uavfuse.study.training import baseline_model, parse_settings
+from uavfuse.study.networks import baseline_model, tracker_network
+from uavfuse.study.training import parse_settings
 from uavfuse.tracker.runtime import StreamTracker
 
 CONF = Path(__file__).resolve().parents[1] / "conf"

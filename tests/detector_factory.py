@@ -6,7 +6,7 @@ import torch
 
 from uavfuse.detector import YOLOv5
 from uavfuse.study.artifacts import Artifact, ArtifactStore
-from uavfuse.study.training import WEIGHTS_FILE
+from uavfuse.study.networks import WEIGHTS_FILE
 
 ANCHORS = [[[6, 6], [8, 8], [10, 10]], [[12, 12], [16, 16], [20, 20]]]
 

@@ -9,10 +9,9 @@ from omegaconf import OmegaConf
 from study_factory import CONF, compose_study, config_leaves
 from study_factory import run_cli as uavfuse
 
-from uavfuse.config import StudyConfig, TrainerConfig
-from uavfuse.data.datamodule import StreamDataConfig, as_stream_config
+from uavfuse.config import StudyConfig, TrainerConfig, stream_cfg
+from uavfuse.data.stream_config import StreamDataConfig, as_stream_config
 from uavfuse.errors import ConfigError
-from uavfuse.study.streams import stream_cfg
 
 GROUPS = ("data", "model", "train", "train.baseline", "trainer", "logger", "eval", "dataset", "dataset.synth",
           "bench", "report", "plan", "paths")  # fmt: skip

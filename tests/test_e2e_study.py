@@ -7,6 +7,8 @@ One tiny synthetic split and one artifact store are shared by every test here, s
 import json
 import multiprocessing as mp
 import shutil
+import subprocess
+import sys
 
 import mlflow
 import pandas as pd
@@ -462,6 +464,41 @@ def test_detect_with_tracking_runs_the_detect_track_studys_trackers_and_threshol
     rows = [json.loads(line) for line in (tmp_path / "frames.jsonl").read_text().splitlines()]
     assert rows and {r["state"] for r in rows} <= {"DETECT", "TRACK"}
     assert set(artifact_dirs(main_job)) == built  # the study's trackers, nothing trained
+
+
+# Runs `uavfuse detect` twice in one fresh process (without and with tracking) where importing Lightning or
+# MLflow fails: the command must need neither.
+WITHOUT_TRAINING_FRAMEWORK = """
+import importlib.abc, sys
+
+class Refuse(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in ("lightning", "mlflow"):
+            raise ImportError(f"uavfuse detect imported {name}")
+
+sys.meta_path.insert(0, Refuse())
+from uavfuse.cli import main
+
+out, *args = sys.argv[1:]
+for tracking in ([], ["tracking=peak"]):
+    sys.argv = ["uavfuse", "detect", *args, *tracking, f"out={out}/{len(tracking)}"]
+    main()
+"""
+
+
+def test_detect_with_and_without_tracking_imports_no_training_framework(detect_track_job, tmp_path):
+    main_job, _ = detect_track_job
+    folder = sorted((main_job / "data" / "synth" / "tiny" / "test").iterdir())[0]
+    args = [f"sequence={folder}", "study=smoke", "video=false", "device=cpu"]
+    done = subprocess.run(
+        [sys.executable, "-c", WITHOUT_TRAINING_FRAMEWORK, str(tmp_path), *args],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    plain, tracked = (json.loads((tmp_path / str(n) / "summary.json").read_text()) for n in (0, 1))
+    assert plain["tracking"] is None and plain["theta_source"].startswith("mlflow run ")
+    assert tracked["tracking"] == "peak" and "thresholds" in tracked
 
 
 def test_the_detect_track_study_runs_siamcars_architecture_from_a_local_checkpoint(

@@ -5,7 +5,7 @@ first in its defaults list, so composition runs in struct mode and a key that is
 in an experiment file or on the command line — fails with Hydra's "not in struct" error. The YAML
 files only select a group option (``model=tiny``, ``train=demo``, …) or override a value; the defaults
 of code built from a plain mapping (``StreamDataModule(dict(root=...))``, ``parse_settings``) are these
-same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.datamodule.StreamDataConfig`), ``model``,
+same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.stream_config.StreamDataConfig`), ``model``,
 ``train``, ``trainer``, ``logger``, ``eval``, ``dataset`` (with ``synth``), ``bench``, ``report``,
 ``plan``, ``degrade``, ``robustness``, ``detect_track``, ``paths``; root keys ``task``, ``study``, ``seeds``,
 ``modalities``, ``stream_workers``, ``img_size``, ``stream_overrides``, ``phase``.
@@ -18,25 +18,30 @@ Struct mode cannot check the keys of a mapping-typed value, which an experiment 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from uavfuse.data.datamodule import StreamDataConfig
 from uavfuse.data.layout import MODALITIES
+from uavfuse.data.stream_config import StreamDataConfig
 from uavfuse.data.synth.config import SynthConfig, as_synth_config, validate_config
 from uavfuse.data.synth.config import register_configs as register_synth_configs
 from uavfuse.degrade import SCOPES
 from uavfuse.detector.precision import check_precision
 from uavfuse.errors import ConfigError
+from uavfuse.evaluation.job import check_acc_variant, check_theta
+from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import METHODS
-from uavfuse.stages.baseline import DetectorStageConfig
-from uavfuse.stages.evidential import EvidentialConfig
-from uavfuse.stages.gate import GateConfig
-from uavfuse.stages.gaussian import GaussianConfig
-from uavfuse.stages.tracker import TrackerStageConfig
+from uavfuse.stages.configs import (
+    DetectorStageConfig,
+    EvidentialConfig,
+    GateConfig,
+    GaussianConfig,
+    TrackerStageConfig,
+)
 
 SCHEMA_NAME = "study_schema"
 
@@ -365,6 +370,51 @@ def stream_overrides(cfg: DictConfig, modality: str) -> dict[str, Any]:
         except OmegaConfBaseException as err:
             raise ConfigError(f"{key}.{err.full_key or group}: {str(err).splitlines()[0]}") from None
     return overrides
+
+
+def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
+    """``cfg`` as one stream sees it: ``data.img_size`` set to this modality's input size, then
+    ``stream_overrides.<modality>`` merged on top (e.g. a longer baseline budget for the harder stream),
+    each checked against its group's schema (:func:`uavfuse.config.stream_overrides`)."""
+    sized = OmegaConf.to_container(cfg, resolve=True)
+    sized["data"]["img_size"] = (cfg.get("img_size") or {}).get(modality)
+    return OmegaConf.merge(OmegaConf.create(sized), stream_overrides(cfg, modality))
+
+
+def stream_group(cfg: DictConfig, modality: str, group: str) -> Any:
+    """``group`` (one of :data:`STREAM_OVERRIDE_GROUPS`) of the study config ``cfg`` as stream ``modality``
+    has it, ``stream_overrides.<modality>.<group>`` merged on top, as its schema's dataclass: one group
+    of :func:`stream_cfg` without copying the whole config (``data.img_size`` is left as ``cfg`` has it)."""
+    return OmegaConf.to_object(OmegaConf.merge(cfg[group], stream_overrides(cfg, modality).get(group, {})))
+
+
+def group_config(cfg: Any, name: str, schema: type) -> Any:
+    """The ``name`` group of ``cfg`` (a config node or mapping; absent: the defaults) as a ``schema``
+    instance, interpolations resolved; ConfigError naming the group for an unknown key or a wrong type."""
+    node = cfg.get(name) if isinstance(cfg, Mapping | DictConfig) else None
+    node = {} if node is None else node
+    if isinstance(node, DictConfig):  # resolve interpolations (e.g. ${study}) while attached to the root
+        node = OmegaConf.to_container(node, resolve=True)
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(schema), node)
+        return OmegaConf.to_object(merged)
+    except OmegaConfBaseException as err:
+        raise ConfigError(f"config group {name!r}: {err}") from err
+
+
+def eval_config(cfg: DictConfig | Mapping[str, Any]) -> EvalConfig:
+    """The ``eval`` group of a study config as an :class:`EvalConfig`, its methods, encodings, θ_cls and
+    Acc variant checked (ConfigError otherwise)."""
+    node = OmegaConf.merge(OmegaConf.structured(EvalConfig), cfg.get("eval") or {})
+    ev = EvalConfig(**OmegaConf.to_container(node, resolve=True))
+    unknown = sorted(set(ev.methods) - set(METHODS)) + sorted(set(ev.encodings) - set(ENCODINGS))
+    if unknown:
+        raise ConfigError(
+            f"eval: unknown methods/encodings {unknown}; methods {METHODS}, encodings {ENCODINGS}"
+        )
+    check_theta(ev.theta_cls)
+    check_acc_variant(ev.acc_variant)
+    return ev
 
 
 def check_study_config(cfg: DictConfig) -> None:

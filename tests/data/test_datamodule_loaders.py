@@ -20,16 +20,11 @@ from omegaconf.errors import ConfigAttributeError
 
 import uavfuse.data.datamodule as datamodule
 from uavfuse.data import AntiUAVDataset
-from uavfuse.data.datamodule import (
-    SeededSampler,
-    StreamDataConfig,
-    StreamDataModule,
-    as_stream_config,
-    shard_size,
-)
+from uavfuse.data.datamodule import SeededSampler, StreamDataModule, shard_size
 from uavfuse.data.letterbox import scale_boxes_to_input, scale_boxes_to_original
 from uavfuse.data.sampling import build_frame_index, sampled_frames
 from uavfuse.data.stream import iter_split_batches, normalise_images, to_image_tensor
+from uavfuse.data.stream_config import StreamDataConfig, as_stream_config
 from uavfuse.errors import ConfigError
 
 NO_AUGMENT = dict(hsv_h=0.0, hsv_s=0.0, hsv_v=0.0, translate=0.0, scale=0.0, fliplr=0.0)

@@ -24,7 +24,8 @@ from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.records.schema import read_records
 from uavfuse.study.artifacts import ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
-from uavfuse.study.training import WEIGHTS_FILE, load_gate, load_stage_model, train_gate, train_stream
+from uavfuse.study.networks import WEIGHTS_FILE, load_gate, load_stage_model
+from uavfuse.study.training import train_gate, train_stream
 
 pytestmark = pytest.mark.slow  # trains detector stages
 

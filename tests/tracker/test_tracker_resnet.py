@@ -14,10 +14,10 @@ from trainer_factory import quiet_trainer
 
 from uavfuse.data import AntiUAVDataset, FrameCache
 from uavfuse.data.stream import normalise_images
-from uavfuse.detect_track.trackers import tracker_network
 from uavfuse.detector import YOLOv5
 from uavfuse.errors import CheckpointError, ConfigError
 from uavfuse.stages.tracker import TrackerStage, TrackerStageConfig
+from uavfuse.study.networks import tracker_network
 from uavfuse.tracker.checkpoint import load_siamcar_checkpoint
 from uavfuse.tracker.geometry import SIAMCAR
 from uavfuse.tracker.model import siamcar_tracker

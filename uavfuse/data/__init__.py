@@ -4,10 +4,10 @@
 (or extracted frames ``<modality>/000001.jpg ...``); see ``uavfuse.data.dataset`` for the conventions
 (per-modality labels and pixels, paired length, validation) and ``uavfuse.data.attributes`` for the
 sidecar formats. Importing this package loads NumPy and OpenCV only: ``FrameCache`` (which resizes
-with the letterbox of ``uavfuse.data.letterbox``, a torch module), ``StreamDataModule`` and
-``StreamDataConfig`` (the per-modality training data, ``uavfuse.data.datamodule``, which needs torch
-and Lightning) are exported lazily, on first access. The synthetic generator lives in
-``uavfuse.data.synth``.
+with the letterbox of ``uavfuse.data.letterbox``, a torch module), ``StreamDataModule`` (the
+per-modality training data, ``uavfuse.data.datamodule``, which needs torch and Lightning) and
+``StreamDataConfig`` (its settings, ``uavfuse.data.stream_config``, torch) are exported lazily, on first
+access. The synthetic generator lives in ``uavfuse.data.synth``.
 """
 
 import importlib
@@ -46,7 +46,7 @@ from uavfuse.errors import DatasetError
 _LAZY = {
     "FrameCache": "uavfuse.data.frame_cache",
     "StreamDataModule": "uavfuse.data.datamodule",
-    "StreamDataConfig": "uavfuse.data.datamodule",
+    "StreamDataConfig": "uavfuse.data.stream_config",
 }
 
 

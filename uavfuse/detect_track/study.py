@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
+from uavfuse.config import stream_cfg
 from uavfuse.console import ProgressLine, say
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.synth import generate_dataset
@@ -44,13 +45,7 @@ from uavfuse.detect_track.evaluate import (
     run_metrics,
     run_split,
 )
-from uavfuse.detect_track.trackers import (
-    TRACKER_STAGES,
-    check_architecture,
-    load_tracker,
-    stage_config,
-    train_trackers,
-)
+from uavfuse.detect_track.trackers import TRACKER_STAGES, check_architecture, stage_config, train_trackers
 from uavfuse.detector.device import resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import calibrate_theta, score_candidates, split_metrics
@@ -63,14 +58,15 @@ from uavfuse.staging import staged_dir
 from uavfuse.study.artifacts import Artifact, ArtifactStore
 from uavfuse.study.driver import check_dataset, log_report_run
 from uavfuse.study.inference import infer_stream
-from uavfuse.study.streams import stream_cfg
+from uavfuse.study.networks import load_tracker
 from uavfuse.study.trained import TrainedSeed, write_detect_track
 from uavfuse.study.training import parse_settings
 from uavfuse.study.workers import run_in_workers
+from uavfuse.tracker.runtime import VERIFICATION_STAGE
 
-TRACKING = ("detect_track_peak", "detect_track_verify")
 SPLITS = ("val", "test")
-CONFIG_STAGE = {"detect_track_peak": "evidential", "detect_track_verify": "verify"}
+CONFIG_STAGE = {f"detect_track_{v}": stage for v, stage in VERIFICATION_STAGE.items()}
+TRACKING = tuple(CONFIG_STAGE)
 SENSITIVITY_CONFIGURATION = "detect_track_peak"  # the study's own
 
 

@@ -38,19 +38,19 @@ from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
 from uavfuse.data.frame_cache import FrameCache
 from uavfuse.detector import YOLOv5
 from uavfuse.errors import ConfigError
+from uavfuse.stages.configs import TrackerStageConfig
 from uavfuse.stages.progress import StageProgress
-from uavfuse.stages.tracker import TrackerStage, TrackerStageConfig
+from uavfuse.stages.tracker import TrackerStage
 from uavfuse.study.artifacts import Artifact, ArtifactStore
+from uavfuse.study.networks import WEIGHTS_FILE, load_stage_model, tracker_network
 from uavfuse.study.training import (
-    WEIGHTS_FILE,
     clean_checkpoints,
-    load_stage_model,
     parse_settings,
     resume_path,
     stage_trainer,
 )
 from uavfuse.tracker.checkpoint import load_siamcar_checkpoint
-from uavfuse.tracker.model import BACKBONES, SiamTracker, detector_tracker, siamcar_tracker
+from uavfuse.tracker.model import BACKBONES, SiamTracker
 from uavfuse.tracker.pairs import TrackingPairs
 
 TRACKER_STAGES = ("siamcar", "gaussian", "evidential", "verify")
@@ -74,17 +74,6 @@ def check_architecture(detect_track: DictConfig) -> None:
         raise ConfigError(f"detect_track.checkpoint: {checkpoint}: no such file")
 
 
-def tracker_network(backbone: str, detector: YOLOv5) -> SiamTracker:
-    """A fresh tracker with every head of the ``backbone`` architecture (on a copy of ``detector``'s P3
-    layers, or SiamCAR's ResNet-50 with ``detector``'s evidence activation)."""
-    heads = {"gaussian": True, "evidential": True, "verification": True}
-    if backbone == "detector":
-        return detector_tracker(detector, **heads)
-    if backbone == "resnet50":
-        return siamcar_tracker(detector.config.get("evidence_activation", "relu"), **heads)
-    raise ConfigError(f"detect_track.backbone must be one of {BACKBONES}, got {backbone!r}")
-
-
 def stage_network(
     backbone: str, detector: YOLOv5, seed: int, previous: Artifact | None, checkpoint: str | None
 ) -> SiamTracker:
@@ -98,13 +87,6 @@ def stage_network(
     elif checkpoint is not None:
         load_siamcar_checkpoint(net, checkpoint)
     return net
-
-
-def load_tracker(artifact: Artifact, detector: Artifact) -> SiamTracker:
-    """The tracker of a tracker-stage artifact (the architecture it records, the artifact's weights)."""
-    net = tracker_network(artifact.meta["result"]["tracker"]["backbone"], load_stage_model(detector))
-    net.load_state_dict(torch.load(artifact.path / WEIGHTS_FILE, map_location="cpu", weights_only=True))
-    return net.eval()
 
 
 def _pairs(

@@ -30,7 +30,6 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from scipy.cluster.vq import kmeans
 from torch import Tensor
 
 from uavfuse.errors import ConfigError
@@ -162,6 +161,8 @@ def fit_anchors(
     rng = np.random.default_rng(seed)
     scale = wh.std(axis=0)
     scale[scale == 0] = 1.0
+    from scipy.cluster.vq import kmeans  # training only: scipy costs inference a second to import
+
     centroids, _ = kmeans(wh / scale, n, iter=30, rng=rng)
     if len(centroids) != n:
         raise ConfigError(

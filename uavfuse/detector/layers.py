@@ -34,21 +34,11 @@ class Conv(nn.Module):
         if isinstance(self.bn, nn.Identity):
             return
         bn, conv = self.bn, self.conv
-        scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
-        folded = nn.Conv2d(
-            conv.in_channels,
-            conv.out_channels,
-            conv.kernel_size,
-            conv.stride,
-            conv.padding,
-            dilation=conv.dilation,
-            groups=conv.groups,
-            bias=True,
-        ).to(conv.weight.device, conv.weight.dtype)
-        with torch.no_grad():
-            folded.weight.copy_(conv.weight * scale.view(-1, 1, 1, 1))
-            folded.bias.copy_(bn.bias - bn.running_mean * scale)
-        self.conv, self.bn = folded, nn.Identity()
+        with torch.no_grad():  # the convolution keeps its module: no new layer to initialise
+            scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+            conv.weight.mul_(scale.view(-1, 1, 1, 1))
+            conv.bias = nn.Parameter(bn.bias - bn.running_mean * scale)
+        self.bn = nn.Identity()
 
 
 class Bottleneck(nn.Module):

@@ -2,7 +2,8 @@
 
 AUROC is the Mann–Whitney statistic on average ranks (scipy.stats.rankdata), exact with ties
 (a tied positive/negative pair counts 1/2), O(N log N); equal to sklearn's ``roc_auc_score``.
-Spearman ρ is scipy.stats.spearmanr; constant input returns NaN without scipy's warning.
+Spearman ρ is scipy.stats.spearmanr; constant input returns NaN without scipy's warning. scipy.stats is
+imported on first use: it costs about a second, which the commands that never rank (``detect``) skip.
 """
 
 from __future__ import annotations
@@ -10,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from ._checks import as_bool_vector, as_vector, check_lengths
 
@@ -25,6 +25,8 @@ def auroc(scores, labels) -> float:
     n_neg = len(y) - n_pos
     if n_pos == 0 or n_neg == 0:
         return float("nan")
+    from scipy import stats
+
     rank_sum = stats.rankdata(s)[y].sum()
     return float((rank_sum - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
 
@@ -37,6 +39,8 @@ def spearman_rho(x, y) -> float:
     n = check_lengths(x=a, y=b)
     if n < 2 or a.min() == a.max() or b.min() == b.max():
         return float("nan")
+    from scipy import stats
+
     return float(stats.spearmanr(a, b).statistic)
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import pandas as pd
 from omegaconf import DictConfig
 
+from uavfuse.config import stream_cfg
 from uavfuse.console import ProgressLine
 from uavfuse.degrade import Degradation
 from uavfuse.records.paired import PairedFrames, pair_records
@@ -25,7 +26,6 @@ from uavfuse.records.schema import read_records
 from uavfuse.robustness.conditions import Condition
 from uavfuse.study.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.study.inference import infer_stream
-from uavfuse.study.streams import stream_cfg
 from uavfuse.study.trained import TrainedSeed
 from uavfuse.study.training import Settings, parse_settings
 from uavfuse.study.workers import run_in_workers

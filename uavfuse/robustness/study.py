@@ -55,7 +55,8 @@ from uavfuse.staging import staged_dir
 from uavfuse.study.driver import check_dataset, log_report_run
 from uavfuse.study.evaluations import dataset_kind
 from uavfuse.study.inference import records_stride
-from uavfuse.study.training import load_gate, parse_settings
+from uavfuse.study.networks import load_gate
+from uavfuse.study.training import parse_settings
 
 FIGURE_LAMBDA = 1.0  # DBF methods' λ in the figures and the N-view section: the λ the others run at
 UNCERTAINTY_METHODS = ("abf", "dbf", "dbf_doc")

@@ -32,7 +32,6 @@ writes to its logger (``trainer.log_every_n_steps``; each call is ~0.5 ms of Lig
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import lightning as L
@@ -40,14 +39,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from uavfuse.detector.loss import STAGE_COMPONENTS, DetectionLoss, LossConfig
+from uavfuse.detector.loss import STAGE_COMPONENTS, DetectionLoss
 from uavfuse.detector.model import YOLOv5
 from uavfuse.detector.postprocess import detect_frames
-from uavfuse.errors import ConfigError
 from uavfuse.metrics.detection import average_precision
 from uavfuse.stages.common import (
     ModelEMA,
-    OptimConfig,
     StepSchedule,
     build_optimizer,
     param_groups,
@@ -55,37 +52,7 @@ from uavfuse.stages.common import (
     set_frozen_norm_eval,
     warmup_steps,
 )
-
-
-@dataclass
-class DetectorStageConfig:
-    """Budget, batch, optimiser, EMA and loss of one detector stage.
-
-    The budget is ``max_steps`` optimizer steps when set, else ``epochs`` × steps per epoch (an epoch is
-    one pass over the training index; with ``accumulate`` batches per step). ``val_every_steps`` None
-    validates at the end of every epoch, else every that many optimizer steps; ``validate`` False
-    skips validation altogether (short CPU schedules, where the study's records evaluate the streams).
-    """
-
-    epochs: float | None = 20.0
-    max_steps: int | None = None
-    batch_size: int = 16
-    accumulate: int = 1
-    grad_clip: float | None = 10.0
-    optim: OptimConfig = field(default_factory=OptimConfig)
-    ema_decay: float = 0.9999
-    ema_tau: float = 2000.0
-    loss: LossConfig = field(default_factory=LossConfig)
-    val_every_steps: int | None = None
-    validate: bool = True
-
-    def __post_init__(self) -> None:
-        if self.batch_size < 1 or self.accumulate < 1:
-            raise ConfigError(
-                f"batch_size and accumulate must be >= 1, got {self.batch_size}, {self.accumulate}"
-            )
-        if self.epochs is None and self.max_steps is None:
-            raise ConfigError("a stage needs a budget: epochs or max_steps")
+from uavfuse.stages.configs import DetectorStageConfig
 
 
 class BaselineStage(L.LightningModule):

@@ -12,30 +12,15 @@ lr0 1e-3, cosine-annealed (to ``lrf``) over the stage's budget.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from torch import Tensor
 
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import kl_annealing_weight
-from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
-from uavfuse.stages.common import OptimConfig, adamw_cosine, param_groups
-
-
-@dataclass
-class EvidentialConfig(DetectorStageConfig):
-    """Detector-stage settings plus the KL annealing length in (fractional) epochs."""
-
-    epochs: float | None = 20.0
-    batch_size: int = 64
-    optim: OptimConfig = field(default_factory=lambda: adamw_cosine(1e-3))
-    kl_anneal_epochs: int = 10
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.kl_anneal_epochs < 0:
-            raise ConfigError(f"kl_anneal_epochs must be >= 0, got {self.kl_anneal_epochs}")
+from uavfuse.stages.baseline import BaselineStage
+from uavfuse.stages.common import param_groups
+from uavfuse.stages.configs import EvidentialConfig
 
 
 class EvidentialStage(BaselineStage):

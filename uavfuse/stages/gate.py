@@ -15,35 +15,16 @@ mini-batches give a few hundred steps on the synthetic splits instead of 20 full
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import lightning as L
 import torch
 from torch import Tensor
 from torch.nn import functional as F
 from torch.utils.data import DataLoader, TensorDataset
 
-from uavfuse.errors import ConfigError
 from uavfuse.evidential import GateMLP, gated_fusion
+from uavfuse.stages.configs import GateConfig
 
 RGB, IR = "visible", "infrared"
-
-
-@dataclass
-class GateConfig:
-    """Gate-stage settings (see module docs)."""
-
-    epochs: int = 20
-    lr: float = 1e-2
-    batch_size: int = 256
-    hidden: int = 16
-    record_stride: int = 1  # the train-split records (what the gate learns from) keep every n-th frame
-
-    def __post_init__(self) -> None:
-        if self.epochs < 1 or self.lr <= 0 or min(self.batch_size, self.hidden, self.record_stride) < 1:
-            raise ConfigError(
-                f"gate config needs epochs, batch_size, hidden, record_stride >= 1 and lr > 0, got {self}"
-            )
 
 
 def fused_uav_probability(gate: GateMLP, b_rgb: Tensor, b_ir: Tensor) -> Tensor:

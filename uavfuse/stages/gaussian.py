@@ -14,38 +14,19 @@ parameters from the start; frozen ones get no gradient and so no update, moment 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import torch
 
 from uavfuse.errors import ConfigError
-from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
+from uavfuse.stages.baseline import BaselineStage
 from uavfuse.stages.common import (
-    OptimConfig,
     StepSchedule,
-    adamw_cosine,
     param_groups,
     resolve_steps,
     warmup_steps,
 )
-
-
-@dataclass
-class GaussianConfig(DetectorStageConfig):
-    """Detector-stage settings plus the head warm-up phase; ``epochs`` / ``max_steps`` is the fine-tune."""
-
-    epochs: float | None = 25.0
-    batch_size: int = 64
-    optim: OptimConfig = field(default_factory=lambda: adamw_cosine(1e-4))
-    head_epochs: float | None = 5.0
-    head_max_steps: int | None = None
-    head_lr: float = 1e-3
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.head_lr <= 0:
-            raise ConfigError(f"head_lr must be > 0, got {self.head_lr}")
+from uavfuse.stages.configs import GaussianConfig
 
 
 class GaussianStage(BaselineStage):

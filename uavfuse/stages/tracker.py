@@ -26,9 +26,6 @@ then log-spaced from lr down to lr / 10 (its 0.001 → 0.005, then 0.005 → 0.0
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import lightning as L
 import torch
 from torch import Tensor, nn
@@ -36,6 +33,7 @@ from torch import Tensor, nn
 from uavfuse.data.stream import normalise_images
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import edl_loss
+from uavfuse.stages.configs import TrackerStageConfig
 from uavfuse.tracker.loss import (
     BACKGROUND,
     UAV,
@@ -46,76 +44,6 @@ from uavfuse.tracker.loss import (
 )
 from uavfuse.tracker.model import SiamTracker, backbone_parts
 from uavfuse.tracker.verify import VerificationHead, box_crops, drifted_boxes, reference_crop
-
-PHASES = ("siamcar", "gaussian", "evidential", "verify")
-OPTIMIZERS = ("sgd", "adam")
-SCHEDULES = ("cosine", "constant", "siamcar")
-WARMUP_EPOCHS, WARMUP_START, END_LR = 5, 0.2, 0.1  # SiamCAR's: 0.001 → 0.005 over 5 epochs, then → 0.0005
-
-
-@dataclass
-class TrackerStageConfig:
-    """One tracker stage (module docs); ``lr`` is the optimiser's base learning rate; ``epochs`` (with
-    ``pairs_per_epoch``) replaces ``max_steps`` when set."""
-
-    phase: str = "siamcar"
-    optimizer: str = "sgd"
-    max_steps: int = 300
-    epochs: int | None = None
-    pairs_per_epoch: int | None = None
-    batch_size: int = 32
-    lr: float = 1e-2
-    schedule: str = "cosine"
-    momentum: float = 0.9
-    weight_decay: float = 1e-4
-    train_backbone: bool = False
-    backbone_from_epoch: int = 0
-    backbone_lr_scale: float = 1.0
-    kl_anneal_fraction: float = 0.25
-
-    def __post_init__(self) -> None:
-        if self.phase not in PHASES:
-            raise ConfigError(f"tracker stage phase must be one of {PHASES}, got {self.phase!r}")
-        if self.optimizer not in OPTIMIZERS:
-            raise ConfigError(f"tracker stage optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
-        if self.schedule not in SCHEDULES:
-            raise ConfigError(f"tracker stage schedule must be one of {SCHEDULES}, got {self.schedule!r}")
-        if self.max_steps < 1 or self.batch_size < 1 or self.lr <= 0 or not 0 <= self.kl_anneal_fraction <= 1:
-            raise ConfigError(
-                f"tracker stage: max_steps, batch_size >= 1, lr > 0, kl_anneal_fraction in [0, 1]; got {self}"
-            )
-        if (self.epochs is None) != (self.pairs_per_epoch is None) or (self.epochs or 1) < 1:
-            raise ConfigError(
-                f"tracker stage {self.phase}: epochs and pairs_per_epoch go together (both >= 1), got "
-                f"{self.epochs} and {self.pairs_per_epoch}"
-            )
-        if self.epochs is None and (self.schedule == "siamcar" or self.backbone_from_epoch):
-            raise ConfigError(
-                f"tracker stage {self.phase}: schedule=siamcar and backbone_from_epoch count in epochs; "
-                "set epochs and pairs_per_epoch"
-            )
-        if self.backbone_lr_scale <= 0 or self.backbone_from_epoch < 0:
-            raise ConfigError(f"tracker stage {self.phase}: backbone_lr_scale > 0, backbone_from_epoch >= 0")
-
-    @property
-    def steps_per_epoch(self) -> int:
-        """Optimiser steps per epoch (``max_steps`` without epochs)."""
-        return self.max_steps if self.epochs is None else math.ceil(self.pairs_per_epoch / self.batch_size)
-
-    @property
-    def total_steps(self) -> int:
-        """Optimiser steps of the whole stage."""
-        return self.max_steps if self.epochs is None else self.epochs * self.steps_per_epoch
-
-    def lr_factor(self, step: int) -> float:
-        """The learning rate at ``step`` over ``lr`` under the ``constant`` and ``siamcar`` schedules."""
-        if self.schedule == "constant":
-            return 1.0
-        epoch = min(step // self.steps_per_epoch, self.epochs - 1)
-        if epoch < WARMUP_EPOCHS:
-            return WARMUP_START ** (1 - epoch / WARMUP_EPOCHS)
-        decay = self.epochs - WARMUP_EPOCHS
-        return END_LR ** ((epoch - WARMUP_EPOCHS) / (decay - 1)) if decay > 1 else 1.0
 
 
 def trainable(tracker: SiamTracker, cfg: TrackerStageConfig) -> tuple[list[nn.Module], list[nn.Module]]:

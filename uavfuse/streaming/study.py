@@ -31,11 +31,9 @@ from hydra import compose
 from hydra.errors import MissingConfigException
 from omegaconf import DictConfig
 
-from uavfuse.config import check_study_config
+from uavfuse.config import check_study_config, eval_config, stream_group
 from uavfuse.console import say
 from uavfuse.data.stream import resolve_img_size
-from uavfuse.detect_track.study import CONFIG_STAGE
-from uavfuse.detect_track.trackers import load_tracker
 from uavfuse.detector import YOLOv5, load_yolov5_state_dict, resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.job import check_theta
@@ -52,11 +50,9 @@ from uavfuse.fusion.switching import Thresholds
 from uavfuse.streaming.inputs import PairedInput, open_sequence, open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import rule_label, run_detect
-from uavfuse.study.evaluations import eval_config
-from uavfuse.study.streams import stream_cfg
+from uavfuse.study.networks import baseline_model, load_gate, load_stage_model, load_tracker
 from uavfuse.study.trained import TrainedSeed
-from uavfuse.study.training import baseline_model, load_gate, load_stage_model, parse_settings
-from uavfuse.tracker.runtime import VERIFICATIONS, StreamTracker
+from uavfuse.tracker.runtime import VERIFICATION_STAGE, VERIFICATIONS, StreamTracker
 
 OWN_METHOD = {modality: method for method, modality in STREAM_METHODS.items()}
 
@@ -103,7 +99,7 @@ def _placeholder_anchors(levels: int, per_level: int) -> list:
 
 def file_detector(study: DictConfig, modality: str, path: str) -> YOLOv5:
     """The study's network for ``modality`` (both heads), every tensor (anchors too) loaded from ``path``."""
-    model = parse_settings(stream_cfg(study, modality)).model
+    model = stream_group(study, modality, "model")
     anchors = (
         model.anchors
         if isinstance(model.anchors, list)
@@ -232,11 +228,10 @@ def detect_track(
         raise ConfigError(
             "tracking= needs the study's own detectors (its trackers are built on them), not weights.*"
         )
-    configuration = f"detect_track_{cfg.tracking}"
-    thresholds = Thresholds(**trained.thresholds(rule.method, configuration))
+    thresholds = Thresholds(**trained.thresholds(rule.method, f"detect_track_{cfg.tracking}"))
     trackers = {}
     for m in streams:
-        stage = trained.trackers(m)[CONFIG_STAGE[configuration]]
+        stage = trained.trackers(m)[VERIFICATION_STAGE[cfg.tracking]]
         trackers[m] = StreamTracker(load_tracker(stage, trained.detector(m)), device, cfg.tracking)
     return DetectTrack(
         rule.method, thresholds, trackers, lam=rule.lam, encoding=rule.encoding, gate=rule.gate

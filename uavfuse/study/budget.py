@@ -23,16 +23,17 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from uavfuse.data.datamodule import StreamDataConfig, shard_size
+from uavfuse.config import stream_cfg
+from uavfuse.data.datamodule import shard_size
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import build_frame_index, sampled_frames
+from uavfuse.data.stream_config import StreamDataConfig
 from uavfuse.data.synth.config import SynthConfig, as_synth_config
 from uavfuse.data.synth.sequence import plan_sequence
 from uavfuse.evidential import ENCODINGS
 from uavfuse.stages.common import steps_per_epoch
 from uavfuse.study.driver import check_dataset
 from uavfuse.study.inference import records_stride
-from uavfuse.study.streams import stream_cfg
 from uavfuse.study.training import STAGE_CLASSES, STREAM_STAGES, Settings, parse_settings
 
 GATE = "gate"

@@ -26,6 +26,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.bench import BenchResult, device_name, run_bench
+from uavfuse.config import eval_config
 from uavfuse.console import say
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.synth import generate_dataset
@@ -34,7 +35,7 @@ from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evidential import ENCODINGS
 from uavfuse.report import ReportResult, build_report
 from uavfuse.study.artifacts import ArtifactStore
-from uavfuse.study.evaluations import eval_config, eval_jobs, gate_encodings, run_evaluation
+from uavfuse.study.evaluations import eval_jobs, gate_encodings, run_evaluation
 from uavfuse.study.mlflow_runs import (
     Tracking,
     end_run,
@@ -48,9 +49,9 @@ from uavfuse.study.mlflow_runs import (
     run_identity,
     start_run,
 )
+from uavfuse.study.networks import load_gate, load_stage_model
 from uavfuse.study.streams import build_streams, paired_splits, train_seed
 from uavfuse.study.trained import MissingTrainedError, SeedArtifacts, TrainedSeed
-from uavfuse.study.training import load_gate, load_stage_model
 
 PARENT_FILE = "mlflow_parent_run_id"
 BENCH_ENCODING = "vacuous"

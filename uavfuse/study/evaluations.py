@@ -16,16 +16,14 @@ from dataclasses import dataclass
 from typing import Any
 
 from mlflow.tracking import MlflowClient
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
-from uavfuse.config import EvalConfig
+from uavfuse.config import EvalConfig, eval_config
 from uavfuse.data.fingerprint import dataset_fingerprint
-from uavfuse.errors import ConfigError
 from uavfuse.evaluation import SPLITS, THETA_GRID, evaluate_method
-from uavfuse.evaluation.job import CALIBRATION_SPLIT, check_acc_variant, check_theta
+from uavfuse.evaluation.job import CALIBRATION_SPLIT
 from uavfuse.evaluation.version import code_version
-from uavfuse.evidential import ENCODINGS
-from uavfuse.fusion.methods import LAMBDA_METHODS, METHODS
+from uavfuse.fusion.methods import LAMBDA_METHODS
 from uavfuse.records.paired import PairedFrames
 from uavfuse.report.collect import CELL
 from uavfuse.study.mlflow_runs import (
@@ -36,9 +34,9 @@ from uavfuse.study.mlflow_runs import (
     mark_requested,
     run_identity,
 )
+from uavfuse.study.networks import load_gate
 from uavfuse.study.streams import paired_splits
 from uavfuse.study.trained import SeedArtifacts, write_theta
-from uavfuse.study.training import load_gate
 
 log = logging.getLogger(__name__)
 
@@ -64,19 +62,6 @@ class EvalJob:
             "theta_cls": str(self.theta_cls),
         }
         return {name: values[name] for name in CELL}
-
-
-def eval_config(cfg: DictConfig | Mapping[str, Any]) -> EvalConfig:
-    node = OmegaConf.merge(OmegaConf.structured(EvalConfig), cfg.get("eval") or {})
-    ev = EvalConfig(**OmegaConf.to_container(node, resolve=True))
-    unknown = sorted(set(ev.methods) - set(METHODS)) + sorted(set(ev.encodings) - set(ENCODINGS))
-    if unknown:
-        raise ConfigError(
-            f"eval: unknown methods/encodings {unknown}; methods {METHODS}, encodings {ENCODINGS}"
-        )
-    check_theta(ev.theta_cls)
-    check_acc_variant(ev.acc_variant)
-    return ev
 
 
 JOB_AXES = ("methods", "lambdas", "default_lambda", "encodings")

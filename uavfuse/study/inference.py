@@ -37,7 +37,8 @@ from uavfuse.errors import ConfigError
 from uavfuse.records.inference import predict_split
 from uavfuse.records.schema import RECORDS_FILE, write_records
 from uavfuse.study.artifacts import Artifact, ArtifactStore
-from uavfuse.study.training import Settings, load_stage_model, parse_settings
+from uavfuse.study.networks import load_stage_model
+from uavfuse.study.training import Settings, parse_settings
 
 RECORDS_STAGE = "records"
 

@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from uavfuse.config import stream_overrides
+from uavfuse.config import stream_cfg
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation import SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
@@ -24,15 +24,6 @@ from uavfuse.study.training import parse_settings, train_gate, train_precision, 
 from uavfuse.study.workers import run_in_workers
 
 RECORD_SPLITS = ("train", "val", "test")
-
-
-def stream_cfg(cfg: DictConfig, modality: str) -> DictConfig:
-    """``cfg`` as one stream sees it: ``data.img_size`` set to this modality's input size, then
-    ``stream_overrides.<modality>`` merged on top (e.g. a longer baseline budget for the harder stream),
-    each checked against its group's schema (:func:`uavfuse.config.stream_overrides`)."""
-    sized = OmegaConf.to_container(cfg, resolve=True)
-    sized["data"]["img_size"] = (cfg.get("img_size") or {}).get(modality)
-    return OmegaConf.merge(OmegaConf.create(sized), stream_overrides(cfg, modality))
 
 
 def build_stream(

@@ -3,7 +3,7 @@
 Config (an OmegaConf node or mapping with these groups; each is validated against its dataclass, so an
 unknown key or a wrong type fails):
 
-- ``data``: :class:`uavfuse.data.datamodule.StreamDataConfig` (``modality`` and ``seed`` are set per
+- ``data``: :class:`uavfuse.data.stream_config.StreamDataConfig` (``modality`` and ``seed`` are set per
   call; ``batch_size`` per stage);
 - ``model``, ``train``, ``trainer``, ``logger``: :class:`uavfuse.config.ModelConfig`, ``TrainConfig`` (one
   sub-config per stage, plus ``precision``), ``TrainerConfig`` (hardware, progress, checkpoint cadence,
@@ -44,17 +44,17 @@ import torch
 from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
 from omegaconf import DictConfig, OmegaConf
-from omegaconf.errors import OmegaConfBaseException
 from torch.utils.data import TensorDataset
 
-from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig
+from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig, group_config
 from uavfuse.console import interactive
-from uavfuse.data.datamodule import StreamDataConfig, StreamDataModule, as_stream_config, shard_size
+from uavfuse.data.datamodule import StreamDataModule, shard_size
 from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
-from uavfuse.detector import YOLOv5, fit_anchors, load_yolov5_state_dict, resolve_device
+from uavfuse.data.stream_config import StreamDataConfig, as_stream_config
+from uavfuse.detector import YOLOv5, fit_anchors, resolve_device
 from uavfuse.detector.precision import AUTO, Precision, resolve_precision
 from uavfuse.errors import ConfigError
-from uavfuse.evidential import ENCODINGS, GateMLP
+from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import gate_inputs
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import read_records
@@ -72,17 +72,11 @@ from uavfuse.stages.gaussian import GaussianStage
 from uavfuse.stages.progress import StageProgress
 from uavfuse.study.artifacts import Artifact, ArtifactStore, artifact_key
 from uavfuse.study.mlflow_runs import default_tracking_uri, git_sha, log_params
+from uavfuse.study.networks import STAGE_HEADS, WEIGHTS_FILE, baseline_model, load_stage_model
 
-WEIGHTS_FILE = "weights.pt"
 LAST_CKPT = "last.ckpt"
 RUN_ID_FILE = "mlflow_run_id.txt"
 STREAM_STAGES = ("baseline", "gaussian", "evidential")
-STAGE_HEADS: dict[str, dict[str, bool]] = {
-    "baseline": {},
-    "gaussian": {"gaussian": True},
-    "evidential": {"gaussian": True, "evidential": True},
-}
-"""The heads each detector stage's network has on top of the baseline (``YOLOv5`` constructor flags)."""
 # Data settings that only move bytes around or pick evaluation splits; they do not change what a stage learns.
 DATA_NOT_IN_KEY = ("num_workers", "pin_memory", "persistent_workers", "cache_dir", "val_split", "test_split")
 # Stage settings that only change what is logged.
@@ -100,18 +94,6 @@ class Settings:
     logger: LoggerConfig
 
 
-def _group(cfg: Any, name: str, schema: type) -> Any:
-    node = cfg.get(name) if isinstance(cfg, Mapping | DictConfig) else None
-    node = {} if node is None else node
-    if isinstance(node, DictConfig):  # resolve interpolations (e.g. ${study}) while attached to the root
-        node = OmegaConf.to_container(node, resolve=True)
-    try:
-        merged = OmegaConf.merge(OmegaConf.structured(schema), node)
-        return OmegaConf.to_object(merged)
-    except OmegaConfBaseException as err:
-        raise ConfigError(f"config group {name!r}: {err}") from err
-
-
 def parse_settings(cfg: DictConfig | Mapping[str, Any] | Settings) -> Settings:
     """Validate the ``data``, ``model``, ``train``, ``trainer`` and ``logger`` groups of ``cfg``
     (``train.precision`` as given: ``auto`` stays unresolved, see :func:`train_precision`); Settings
@@ -124,10 +106,10 @@ def parse_settings(cfg: DictConfig | Mapping[str, Any] | Settings) -> Settings:
         raise ConfigError("config has no 'data' group (a dataset root is required)")
     return Settings(
         data=as_stream_config(cfg.data),
-        model=_group(cfg, "model", ModelConfig),
-        train=_group(cfg, "train", TrainConfig),
-        trainer=_group(cfg, "trainer", TrainerConfig),
-        logger=_group(cfg, "logger", LoggerConfig),
+        model=group_config(cfg, "model", ModelConfig),
+        train=group_config(cfg, "train", TrainConfig),
+        trainer=group_config(cfg, "trainer", TrainerConfig),
+        logger=group_config(cfg, "logger", LoggerConfig),
     )
 
 
@@ -208,33 +190,6 @@ def resolve_anchors(model: ModelConfig, datamodule: StreamDataModule, seed: int)
     if isinstance(spec, str):
         raise ConfigError(f"model.anchors must be 'default', 'auto' or [L][A][2] pixels, got {spec!r}")
     return [[list(map(float, pair)) for pair in level] for level in spec]
-
-
-def baseline_model(model: ModelConfig, anchors: Any, **heads: bool) -> YOLOv5:
-    """The baseline network, initialised from ``model.init_from`` when given; ``heads`` add a later
-    stage's heads to it (``gaussian`` / ``evidential`` flags, :data:`STAGE_HEADS`; none by default)."""
-    net = YOLOv5(
-        model.depth_multiple,
-        model.width_multiple,
-        model.num_classes,
-        anchors=anchors,
-        levels=tuple(model.levels),
-        evidence_activation=model.evidence_activation,
-        **heads,
-    )
-    if model.init_from is not None:
-        load_yolov5_state_dict(net, Path(model.init_from).expanduser())
-    return net
-
-
-def load_stage_model(artifact: Artifact, **overrides: Any) -> YOLOv5:
-    """The network of a detector-stage artifact with its EMA weights (``weights_only=True``); ``overrides``
-    change constructor flags (e.g. ``gaussian=True`` to grow a head; new heads keep their init)."""
-    config = dict(artifact.meta["result"]["model"])
-    config.update(overrides)
-    net = YOLOv5(**config)
-    load_yolov5_state_dict(net, artifact.path / WEIGHTS_FILE, load_anchors=True)
-    return net
 
 
 # --- Lightning plumbing --------------------------------------------------------------------------------
@@ -557,10 +512,3 @@ def train_gate(
         upstream=up,
     )
     return artifact
-
-
-def load_gate(artifact: Artifact) -> GateMLP:
-    """The trained GateMLP of a gate artifact (``weights_only=True``), in eval mode."""
-    gate = GateMLP(**artifact.meta["result"]["gate"])
-    gate.load_state_dict(torch.load(artifact.path / WEIGHTS_FILE, map_location="cpu", weights_only=True))
-    return gate.eval()

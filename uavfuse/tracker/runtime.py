@@ -30,7 +30,10 @@ from uavfuse.tracker.model import SiamTracker, read_peak
 from uavfuse.tracker.verify import VerificationHead, reference_crop
 
 SIZE_LR = 0.33
-VERIFICATIONS = ("peak", "verify")
+VERIFICATION_STAGE = {"peak": "evidential", "verify": "verify"}
+"""The tracker stage whose network each verification runs: ``peak`` reads the evidential stage's evidence
+head, ``verify`` the verification head trained after it."""
+VERIFICATIONS = tuple(VERIFICATION_STAGE)
 
 
 class TrackedBox(NamedTuple):

@@ -7,12 +7,34 @@ unregistered cameras with their own field of view, offset and resolution (``geom
 (``trajectory``) times out-of-view and occlusion events to the frame; labels and attribute flags are
 measured on what is rendered (``labels``); ``scene`` and ``render`` draw the imagery. All knobs:
 ``config.SynthConfig`` (Hydra presets ``conf/synth/{tiny,default,paper}.yaml``, CLI ``uavfuse data synth``).
+
+Importing this package loads only ``config`` (what a study's config composes with); the generator's
+names are exported lazily, on first access.
 """
 
+import importlib
+from typing import Any
+
 from uavfuse.data.synth.config import SynthConfig, config_hash, validate_config
-from uavfuse.data.synth.labels import ModalityLabels
-from uavfuse.data.synth.sequence import SynthSequence, generate_sequence, sequence_name
-from uavfuse.data.synth.writer import SynthSummary, generate_dataset
+
+_LAZY = {
+    "ModalityLabels": "uavfuse.data.synth.labels",
+    "SynthSequence": "uavfuse.data.synth.sequence",
+    "generate_sequence": "uavfuse.data.synth.sequence",
+    "sequence_name": "uavfuse.data.synth.sequence",
+    "SynthSummary": "uavfuse.data.synth.writer",
+    "generate_dataset": "uavfuse.data.synth.writer",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Import a lazily exported name (:data:`_LAZY`) on first access (PEP 562)."""
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "ModalityLabels",

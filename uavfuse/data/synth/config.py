@@ -244,6 +244,8 @@ def as_synth_config(cfg: Any) -> SynthConfig:
     from omegaconf.errors import OmegaConfBaseException
 
     try:
+        if isinstance(cfg, DictConfig) and OmegaConf.get_type(cfg) is SynthConfig:
+            return OmegaConf.to_object(cfg)  # a composed node, typed by the schema already (≈30× faster)
         if isinstance(cfg, DictConfig):  # resolve interpolations against its own root first
             cfg = OmegaConf.to_container(cfg, resolve=True)
         node = OmegaConf.merge(OmegaConf.structured(SynthConfig), cfg)
