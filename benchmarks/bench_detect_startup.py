@@ -16,8 +16,9 @@ same. Phases (medians over ``--repeats`` runs):
   device);
 - ``first batch``: ``first_batch_seconds`` (readers started, first frames decoded, first forward pass).
 
-Printed: each phase in seconds, their sum (the command to its first processed frame; target ≤ 4 s) and the
-whole command's wall time. A script, not a test.
+Printed: each phase in seconds, their sum (the command to its first processed frame; target ≤ 4 s), the
+whole command's wall time and, for scale, a process that only imports torch (the floor of any PyTorch
+command on this machine). A script, not a test.
 """
 
 from __future__ import annotations
@@ -99,9 +100,10 @@ def main() -> None:
         command = [str(UAVFUSE), "detect", f"sequence={sequence}", f"study={args.study}", *options]
         command += ["video=false", "device=cpu", f"out={folder / 'out'}"]
         phases: dict[str, list[float]] = {"python": [], "imports": [], "config": [], "weights": []}
-        phases.update({"first batch": [], "command (wall)": []})
+        phases.update({"first batch": [], "command (wall)": [], "import torch alone": []})
         for _ in range(args.repeats):
             phases["python"].append(timed([sys.executable, "-c", "import uavfuse"]))
+            phases["import torch alone"].append(timed([sys.executable, "-c", "import torch"]))
             try:
                 phases["command (wall)"].append(timed(command))
             except subprocess.CalledProcessError as err:
@@ -116,7 +118,7 @@ def main() -> None:
     for name, seconds in medians.items():
         if name == "command (wall)":
             print(f"  {'command → first frame':22s} {to_first:6.2f}  (target ≤ {TARGET_S:g})")
-        else:
+        elif name != "import torch alone":
             to_first += seconds
         print(f"  {name:22s} {seconds:6.2f}")
 

@@ -320,6 +320,18 @@ def test_the_robustness_study_without_a_main_job_says_to_run_it(tmp_path, monkey
     assert not (tmp_path / "artifacts").exists() or not any((tmp_path / "artifacts").glob("*/*"))
 
 
+def dbf_cell(root):
+    """The smoke study's evaluation runs of detect's default: dbf, seed 0, λ 1, vacuous, θ auto."""
+    evaluated = runs(root, "smoke")
+    return evaluated[
+        (evaluated["tags.fusion"] == "dbf")
+        & (evaluated["tags.seed"] == "0")
+        & (evaluated["tags.lambda"] == "1.0")
+        & (evaluated["tags.encoding"] == "vacuous")
+        & (evaluated["tags.theta_cls"] == "auto")
+    ]
+
+
 def test_detect_on_a_test_sequence_decides_what_the_evaluation_decided(main_job, capsys):
     trained = TrainedSeed.open(main_job / "artifacts", "smoke", 0)
     tables = {m: read_records(trained.records("test", m).path) for m in ("infrared", "visible")}
@@ -331,14 +343,7 @@ def test_detect_on_a_test_sequence_decides_what_the_evaluation_decided(main_job,
     console = capsys.readouterr().out
     assert sorted(p.name for p in out.iterdir()) == ["annotated.mp4", "frames.jsonl", "summary.json"]
     summary = json.loads((out / "summary.json").read_text())
-    evaluated = runs(main_job, "smoke")
-    cell = evaluated[
-        (evaluated["tags.fusion"] == "dbf")
-        & (evaluated["tags.seed"] == "0")
-        & (evaluated["tags.lambda"] == "1.0")
-        & (evaluated["tags.encoding"] == "vacuous")
-        & (evaluated["tags.theta_cls"] == "auto")
-    ]
+    cell = dbf_cell(main_job)
     assert summary["theta_source"] in {f"mlflow run {r}" for r in cell["run_id"]}
     assert summary["theta_cls"] == cell["metrics.val/theta_cls"].iloc[0]
     assert f"Acc {summary['acc']:.3f}" in console and summary["method"] == "dbf"
@@ -362,13 +367,7 @@ def test_a_copied_study_opens_elsewhere_whatever_the_code_version_precision_and_
     monkeypatch.chdir(elsewhere)
     monkeypatch.delenv("UAVFUSE_ROOT")
     folder = sorted((main_job / "data" / "synth" / "tiny" / "test").iterdir())[0]
-    evaluated = runs(main_job, "smoke")
-    cell = evaluated[
-        (evaluated["tags.fusion"] == "dbf")
-        & (evaluated["tags.seed"] == "0")
-        & (evaluated["tags.encoding"] == "vacuous")
-        & (evaluated["tags.theta_cls"] == "auto")
-    ]
+    cell = dbf_cell(main_job)
 
     def detect(out, *overrides):
         study_overrides = ",".join(f'"{o}"' for o in (f"paths.root={copy}", *overrides))
@@ -506,13 +505,13 @@ def test_the_detect_track_study_runs_siamcars_architecture_from_a_local_checkpoi
 ):
     import torch
 
-    from uavfuse.detect_track import trackers
+    from uavfuse.study import networks
     from uavfuse.tracker.model import siamcar_tracker
 
     # SiamCAR's strides and geometry at tiny widths: a full ResNet-50 would take minutes per frame here
     tiny = {"width": 8, "blocks": (1, 1, 1, 1), "adjusted": 32}
     monkeypatch.setattr(
-        trackers, "siamcar_tracker", lambda activation, **heads: siamcar_tracker(activation, **tiny, **heads)
+        networks, "siamcar_tracker", lambda activation, **heads: siamcar_tracker(activation, **tiny, **heads)
     )
     body = {
         k: v + 0.01 if v.is_floating_point() else v

@@ -13,7 +13,12 @@ same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.stream_config.StreamDa
 Struct mode cannot check the keys of a mapping-typed value, which an experiment file may extend freely:
 :func:`check_study_config`, run on the composed config before any work, checks those (``modalities``,
 ``img_size``, ``stream_overrides``, ``degrade.corruptions``, the synthetic configs'
-``attributes.tc_contrast``). ``logger.tags`` is free-form by design.
+``attributes.tc_contrast``). ``logger.tags`` is free-form by design. Reading a composed study config:
+:func:`stream_cfg` (the config one stream sees), :func:`stream_group` (one group of it),
+:func:`group_config` (a group as its dataclass) and :func:`eval_config` (the checked ``eval`` group).
+
+Nothing here imports Lightning or MLflow (every schema is a plain dataclass), so ``uavfuse detect``
+composes a study without loading the training framework.
 """
 
 from __future__ import annotations
@@ -320,7 +325,7 @@ class DetectConfig:
     with ``study_overrides`` (quoted on the command line: ``'study_overrides=["paths.root=/x"]'``);
     ``weights``: files instead of the study's detectors. ``method``: null = ``dbf`` with two streams, the
     stream's own (``ir`` / ``rgb``) with one; ``theta_cls``: ``auto`` (the θ the study's evaluation
-    calibrated for this method, read from MLflow) or a number. ``video``: write ``annotated.mp4``;
+    calibrated for this method, read from its manifest) or a number. ``video``: write ``annotated.mp4``;
     ``batch_size``: paired frames per forward pass; ``device``: null = the study's
     ``trainer.accelerator``; ``tracking``: ``peak`` or ``verify`` runs detect-track with the detect-track
     study's trackers and thresholds for this seed and method (``make run EXP=detect_track`` first)."""

@@ -236,8 +236,7 @@ def run_detect_track(cfg: DictConfig) -> DetectTrackResult:
         raise ConfigError(f"detect_track.methods: {unknown} are not uncertainty-gated fusion methods")
     check_architecture(dt)
     seeds = [int(s) for s in cfg.seeds]
-    for seed in seeds:
-        _main_job(cfg, seed)  # fail early, before generating or training anything
+    detectors = {seed: _main_job(cfg, seed)[0] for seed in seeds}  # fail early, before any work
     roots = _data_roots(cfg)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     workers = max(1, int(dt.workers))
@@ -295,8 +294,7 @@ def run_detect_track(cfg: DictConfig) -> DetectTrackResult:
             if t["seed"] == seed and t["data"] == "default"
         ]
         trackers = {m: streams[seed][m]["trackers"] for m in FUSION_ORDER}
-        detectors, _ = _main_job(cfg, seed)
-        write_detect_track(cfg.paths.artifacts, cfg.study, seed, trackers, detectors, thresholds)
+        write_detect_track(cfg.paths.artifacts, cfg.study, seed, trackers, detectors[seed], thresholds)
     params = {"detect_track": OmegaConf.to_container(dt, resolve=True)}
     run_id = log_report_run(cfg, "detect_track", out, params)
     say(f"[detect-track] report    {out}")

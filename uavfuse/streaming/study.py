@@ -3,7 +3,7 @@
 What the command uses, all looked up read-only (it trains and evaluates nothing):
 
 - the study: ``experiments/<study>.yaml`` composed with ``study_overrides``, for its input sizes, its
-  confidence threshold, its architecture and where its artifacts and MLflow database are;
+  confidence threshold, its architecture and where its artifacts are;
 - the detectors: the study's evidential-stage weights of ``seed`` for each stream (its manifest), or
   ``weights.<modality>`` files loaded into the study's architecture. A file must hold every tensor of
   that network, heads included (an evidential-stage state_dict): any other variant is an error naming it;

@@ -21,10 +21,10 @@ reused, never retrained. A stage killed mid-way resumes from ``<workdir>/last.ck
 uninterrupted run reaches (the loader resumes mid-epoch).
 
 Payload of a detector-stage artifact: ``weights.pt``, the EMA state_dict (load with
-``torch.load(path, weights_only=True)`` or :func:`load_stage_model`); meta ``result``: ``model`` (the
-``YOLOv5`` constructor kwargs, anchors in pixels included), ``global_step``, ``steps_per_epoch``,
-``val_ap50`` (final EMA weights), ``precision``, ``train_images_per_s``, ``train_seconds``,
-``mlflow_run_id`` (whose run is tagged ``precision`` too).
+``torch.load(path, weights_only=True)`` or :func:`uavfuse.study.networks.load_stage_model`); meta
+``result``: ``model`` (the ``YOLOv5`` constructor kwargs, anchors in pixels included), ``global_step``,
+``steps_per_epoch``, ``val_ap50`` (final EMA weights), ``precision``, ``train_images_per_s``,
+``train_seconds``, ``mlflow_run_id`` (whose run is tagged ``precision`` too).
 Anchors: ``model.anchors`` = ``default`` (YOLOv5's), ``auto`` (k-means refit on the training split's
 boxes in input pixels, done in the baseline stage and inherited downstream) or explicit ``[L][A][2]``
 pixels.
