@@ -37,7 +37,7 @@ from uavfuse.data.synth.config import register_configs as register_synth_configs
 from uavfuse.degrade import SCOPES
 from uavfuse.detector.precision import check_precision
 from uavfuse.errors import ConfigError
-from uavfuse.evaluation.job import check_acc_variant, check_theta
+from uavfuse.evaluation.scoring import check_acc_variant, check_theta
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import METHODS
 from uavfuse.stages.configs import (

@@ -20,6 +20,7 @@ from uavfuse.detector.model import (
     YOLOv5,
     count_parameters,
     flops,
+    fold_for_inference,
     inference_copy,
 )
 
@@ -37,6 +38,7 @@ __all__ = [
     "default_anchors",
     "fit_anchors",
     "flops",
+    "fold_for_inference",
     "inference_copy",
     "load_yolov5_state_dict",
 ]

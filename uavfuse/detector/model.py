@@ -381,15 +381,20 @@ class YOLOv5(nn.Module):
             p.requires_grad_(id(p) in trainable)
 
 
-def inference_copy(model: YOLOv5) -> YOLOv5:
-    """A copy of ``model`` for inference, in eval mode with every Conv's batch norm folded into its
-    convolution (:meth:`~uavfuse.detector.layers.Conv.fold_batch_norm`): the same outputs up to float
-    rounding, about 1.3× the frames per second on a CPU. The copy does not train."""
-    copied = copy.deepcopy(model).eval()
-    for module in copied.modules():
+def fold_for_inference(model: YOLOv5) -> YOLOv5:
+    """``model`` itself, in eval mode with every Conv's batch norm folded into its convolution
+    (:meth:`~uavfuse.detector.layers.Conv.fold_batch_norm`, in place): the same outputs up to float
+    rounding, about 1.3× the frames per second on a CPU. The folded network does not train."""
+    model.eval()
+    for module in model.modules():
         if isinstance(module, Conv):
             module.fold_batch_norm()
-    return copied
+    return model
+
+
+def inference_copy(model: YOLOv5) -> YOLOv5:
+    """:func:`fold_for_inference` of a copy of ``model`` (``model`` is left as it is)."""
+    return fold_for_inference(copy.deepcopy(model))
 
 
 def count_parameters(model: nn.Module, trainable_only: bool = False) -> int:

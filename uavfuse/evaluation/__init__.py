@@ -4,51 +4,31 @@
 method, a fixed θ_cls → every scalar metric. An evaluation job (:func:`evaluate_method`) calibrates
 θ_cls on val and runs the same scoring on every split. The protocol (which ground truth each method
 is scored against, AP, Acc, ECE, gate conventions) is stated in :mod:`uavfuse.evaluation.scoring`.
+
+Importing this package loads nothing: its names come from :mod:`~uavfuse.evaluation.job` (which needs
+pandas) on first access, so the streaming detector scores frames (:mod:`~uavfuse.evaluation.scoring`)
+without loading pandas.
 """
 
-from __future__ import annotations
+import importlib
+from typing import Any
 
-from collections.abc import Mapping
+_LAZY = {
+    "SPLITS": "uavfuse.evaluation.job",
+    "THETA_GRID": "uavfuse.evaluation.scoring",
+    "Evaluation": "uavfuse.evaluation.job",
+    "evaluate_method": "uavfuse.evaluation.job",
+    "evaluate_records": "uavfuse.evaluation.job",
+}
 
-import pandas as pd
 
-from uavfuse.errors import DatasetError
-from uavfuse.evaluation.job import SPLITS, Evaluation, evaluate_method, evaluate_paired
-from uavfuse.evaluation.scoring import THETA_GRID
-from uavfuse.fusion.methods import GateFn
-from uavfuse.records.paired import pair_records
-from uavfuse.records.schema import validate_records
+def __getattr__(name: str) -> Any:
+    """Import a lazily exported name (:data:`_LAZY`) on first access (PEP 562)."""
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_LAZY[name]), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = ["SPLITS", "THETA_GRID", "Evaluation", "evaluate_method", "evaluate_records"]
-
-
-def evaluate_records(
-    records: Mapping[str, pd.DataFrame],
-    method: str,
-    *,
-    lam: float = 1.0,
-    encoding: str = "vacuous",
-    theta_cls: float,
-    acc_variant: str = "antiuav",
-    gate: GateFn | None = None,
-) -> dict[str, float]:
-    """Metrics of ``method`` on one split: ``records`` maps a modality name (``"visible"``,
-    ``"infrared"``, …) to that stream's per-frame records (the schema of
-    ``uavfuse.records.schema``). Returns at least ``ap50, map, miou, acc, precision, recall,
-    specificity, balanced_accuracy, ece`` (NaN where undefined). A record frame that breaks the
-    schema raises DatasetError naming its modality; a bad setting raises ConfigError."""
-    if not isinstance(records, Mapping) or not records:
-        raise DatasetError("evaluate_records needs a mapping {modality: records DataFrame} of at least one")
-    for modality, frame in records.items():
-        if not isinstance(frame, pd.DataFrame):
-            raise DatasetError(f"records[{modality!r}] is a {type(frame).__name__}, not a pandas DataFrame")
-    checked = {m: validate_records(frame, f"records[{m!r}]") for m, frame in records.items()}
-    return evaluate_paired(
-        pair_records(checked),
-        method,
-        lam=lam,
-        encoding=encoding,
-        theta_cls=theta_cls,
-        acc_variant=acc_variant,
-        gate=gate,
-    )

@@ -10,6 +10,9 @@ streams, the size-stratified σ̂² table and σ̂² samples by outcome.
 method, ``1 / (Σ_m t_m + t_fusion)`` with t_m the seconds per frame of stream m's record inference
 over the split (decoding, letterbox, forward, post-processing; see ``uavfuse.study.inference``) and
 t_fusion this job's fusion time per frame (encoding, fusion, DMS, gate signal and score).
+
+:func:`evaluate_records` (``uavfuse.evaluation.evaluate_records``, the stable public face) scores one split's
+records at a fixed θ_cls.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
-from uavfuse.errors import ConfigError
+from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evaluation.analyses import (
     attribute_breakdown,
     conflict_taxonomy,
@@ -31,12 +34,15 @@ from uavfuse.evaluation.scoring import (
     THETA_GRID,
     belief_calibration,
     calibrate_theta,
+    check_acc_variant,
+    check_theta,
     score_candidates,
     split_metrics,
 )
 from uavfuse.fusion.methods import STREAM_METHODS, GateFn, MethodOutput, apply_method
-from uavfuse.metrics import ACC_VARIANTS, sparsification
-from uavfuse.records.paired import PairedFrames
+from uavfuse.metrics import sparsification
+from uavfuse.records.paired import PairedFrames, pair_records
+from uavfuse.records.schema import validate_records
 
 SPLITS = ("val", "test")
 CALIBRATION_SPLIT = "val"
@@ -70,25 +76,6 @@ def _reliability_table(out, scored) -> pd.DataFrame:
             "count": c.bin_count,
         }
     )
-
-
-def check_theta(theta: str | float) -> float | None:
-    """None for ``"auto"``, else θ as a float in (0, 1]; ConfigError otherwise."""
-    if theta == "auto":
-        return None
-    try:
-        value = float(theta)
-    except (TypeError, ValueError):
-        value = float("nan")
-    if not 0.0 < value <= 1.0:
-        raise ConfigError(f"theta_cls must be 'auto' or a number in (0, 1], got {theta!r}")
-    return value
-
-
-def check_acc_variant(variant: str) -> str:
-    if variant not in ACC_VARIANTS:
-        raise ConfigError(f"acc_variant must be one of {ACC_VARIANTS}, got {variant!r}")
-    return variant
 
 
 def _fps(out: MethodOutput, fusion_seconds: float, stream_seconds: Mapping[str, float]) -> float:
@@ -168,3 +155,35 @@ def evaluate_paired(
     check_acc_variant(acc_variant)
     out = apply_method(method, paired, lam=lam, encoding=encoding, gate=gate)
     return split_metrics(out, score_candidates(out, paired), paired, theta, acc_variant)
+
+
+def evaluate_records(
+    records: Mapping[str, pd.DataFrame],
+    method: str,
+    *,
+    lam: float = 1.0,
+    encoding: str = "vacuous",
+    theta_cls: float,
+    acc_variant: str = "antiuav",
+    gate: GateFn | None = None,
+) -> dict[str, float]:
+    """Metrics of ``method`` on one split: ``records`` maps a modality name (``"visible"``,
+    ``"infrared"``, …) to that stream's per-frame records (the schema of
+    ``uavfuse.records.schema``). Returns at least ``ap50, map, miou, acc, precision, recall,
+    specificity, balanced_accuracy, ece`` (NaN where undefined). A record frame that breaks the
+    schema raises DatasetError naming its modality; a bad setting raises ConfigError."""
+    if not isinstance(records, Mapping) or not records:
+        raise DatasetError("evaluate_records needs a mapping {modality: records DataFrame} of at least one")
+    for modality, frame in records.items():
+        if not isinstance(frame, pd.DataFrame):
+            raise DatasetError(f"records[{modality!r}] is a {type(frame).__name__}, not a pandas DataFrame")
+    checked = {m: validate_records(frame, f"records[{m!r}]") for m, frame in records.items()}
+    return evaluate_paired(
+        pair_records(checked),
+        method,
+        lam=lam,
+        encoding=encoding,
+        theta_cls=theta_cls,
+        acc_variant=acc_variant,
+        gate=gate,
+    )

@@ -36,8 +36,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uavfuse.errors import ConfigError
 from uavfuse.fusion.methods import MethodOutput
 from uavfuse.metrics import (
+    ACC_VARIANTS,
     COCO_IOU_THRESHOLDS,
     AccCounts,
     CalibrationResult,
@@ -171,3 +173,23 @@ def split_metrics(
     metrics["gate_active_grid"] = float(bool((signal >= min(THETA_GRID)).any()))
     metrics["theta_cls"] = float(theta)
     return metrics
+
+
+def check_theta(theta: str | float) -> float | None:
+    """None for ``"auto"``, else θ as a float in (0, 1]; ConfigError otherwise."""
+    if theta == "auto":
+        return None
+    try:
+        value = float(theta)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not 0.0 < value <= 1.0:
+        raise ConfigError(f"theta_cls must be 'auto' or a number in (0, 1], got {theta!r}")
+    return value
+
+
+def check_acc_variant(variant: str) -> str:
+    """``variant`` if it is one of :data:`~uavfuse.metrics.ACC_VARIANTS`; ConfigError otherwise."""
+    if variant not in ACC_VARIANTS:
+        raise ConfigError(f"acc_variant must be one of {ACC_VARIANTS}, got {variant!r}")
+    return variant

@@ -14,10 +14,9 @@ interactive process).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import torch
 
 from uavfuse.console import Progress
@@ -27,9 +26,14 @@ from uavfuse.data.stream import FrameSource, clean_frames, iter_split_batches, n
 from uavfuse.detector import detect_frames, inference_copy
 from uavfuse.records.schema import ATTRIBUTES, BOX_COLUMNS, GT_COLUMNS, VAR_COLUMNS
 
+if TYPE_CHECKING:
+    import pandas as pd
+
 
 def _attribute_columns(dataset: AntiUAVDataset, sequences: list[str]) -> dict[str, pd.Series]:
     """Per-frame attribute columns (nullable bool / string) from each sequence's attributes (or NA)."""
+    import pandas as pd
+
     table = pd.DataFrame(
         [dataset[name].attributes or {} for name in dataset.names], index=list(dataset.names)
     ).reindex(columns=[*ATTRIBUTES, "TC_tier"])
@@ -88,6 +92,8 @@ def predict_split(
     """Records (schema of :mod:`uavfuse.records.schema`, not yet validated) of every streamed frame
     of ``source`` (module docs); ``label`` names the stream in the console lines (default: ``modality``),
     ``progress`` False prints none."""
+    import pandas as pd
+
     model = inference_copy(model).to(device, memory_format=torch.channels_last)
     total = sum(int(sampled_frames(seq.num_frames, frame_stride).size) for seq in dataset)
     batches: list[dict[str, np.ndarray]] = []

@@ -11,13 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from uavfuse.errors import DatasetError
 from uavfuse.records.schema import ATTRIBUTES, BOX_COLUMNS, GT_COLUMNS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 KEY = ["sequence", "frame"]
 STREAM_COLUMNS = [
@@ -127,6 +129,8 @@ def pair_sequence_batch(sequence: str, columns: Mapping[str, Mapping[str, Any]])
 
 
 def _attributes(records: Mapping[str, pd.DataFrame]) -> pd.DataFrame | None:
+    import pandas as pd
+
     columns = [*ATTRIBUTES, "TC_tier"]
     tables = [r.drop_duplicates("sequence").set_index("sequence")[columns] for r in records.values()]
     table = pd.concat(tables)
@@ -136,6 +140,8 @@ def _attributes(records: Mapping[str, pd.DataFrame]) -> pd.DataFrame | None:
 
 def pair_records(records: Mapping[str, pd.DataFrame]) -> PairedFrames:
     """Join validated per-stream records (``{modality: DataFrame}``, at least one) on (sequence, frame)."""
+    import pandas as pd
+
     if not records:
         raise DatasetError("pair_records needs the records of at least one stream")
     joined: pd.DataFrame | None = None

@@ -28,11 +28,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from uavfuse.errors import DatasetError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 RECORDS_FILE = "records.parquet"
 ATTRIBUTES = ("TC", "FM", "SV", "LI", "LR", "OV", "OC")
@@ -72,6 +75,8 @@ TC_TIERS = ("easy", "mid", "hard")
 def validate_records(frame: pd.DataFrame, source: str | Path) -> pd.DataFrame:
     """Return ``frame`` with the schema's dtypes and column order (extras last), or raise DatasetError
     naming ``source`` (a file name or a description) and what is wrong."""
+    import pandas as pd
+
     missing = [c for c in COLUMNS if c not in frame.columns]
     if missing:
         raise DatasetError(f"{source}: records lack columns {missing}")
@@ -138,6 +143,8 @@ def write_records(frame: pd.DataFrame, path: str | Path) -> Path:
 
 def read_records(path: str | Path) -> pd.DataFrame:
     """Read and validate a records parquet file (see module docs); a folder means its ``records.parquet``."""
+    import pandas as pd
+
     path = Path(path)
     if path.is_dir():
         path = path / RECORDS_FILE

@@ -29,7 +29,7 @@ import torch
 from torch import nn
 
 from uavfuse.data.stream import normalise_images
-from uavfuse.detector import inference_copy
+from uavfuse.detector import fold_for_inference, inference_copy
 from uavfuse.evaluation.scoring import acc_counts, score_candidates
 from uavfuse.fusion.detect_track import DetectTrack, frame_outputs, outcomes_output
 from uavfuse.fusion.methods import (
@@ -104,8 +104,9 @@ class ForwardClock:
 
 
 class StreamingDetector:
-    """Both streams' detectors (``{modality: YOLOv5}`` with both heads; copied, batch norm folded) on
-    ``device``, with each stream's network input ``input_hw`` (H, W) and confidence threshold."""
+    """Both streams' detectors (``{modality: YOLOv5}`` with both heads; batch norm folded, on a copy
+    unless ``copy`` is False: then the caller hands the networks over) on ``device``, with each stream's
+    network input ``input_hw`` (H, W) and confidence threshold."""
 
     def __init__(
         self,
@@ -114,11 +115,11 @@ class StreamingDetector:
         *,
         conf_thres: float,
         device: torch.device,
+        copy: bool = True,
     ) -> None:
         order = [m for m in FUSION_ORDER if m in models] + [m for m in models if m not in FUSION_ORDER]
-        self.models = {
-            m: inference_copy(models[m]).to(device, memory_format=torch.channels_last) for m in order
-        }
+        prepare = inference_copy if copy else fold_for_inference
+        self.models = {m: prepare(models[m]).to(device, memory_format=torch.channels_last) for m in order}
         self.input_hw = {m: tuple(input_hw[m]) for m in order}
         self.conf_thres = conf_thres
         self.device = device

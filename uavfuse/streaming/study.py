@@ -36,7 +36,7 @@ from uavfuse.console import say
 from uavfuse.data.stream import resolve_img_size
 from uavfuse.detector import YOLOv5, load_yolov5_state_dict, resolve_device
 from uavfuse.errors import ConfigError
-from uavfuse.evaluation.job import check_theta
+from uavfuse.evaluation.scoring import check_theta
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.detect_track import DetectTrack
 from uavfuse.fusion.methods import (
@@ -186,6 +186,7 @@ def detect(cfg: DictConfig, started: float | None = None) -> dict[str, Any]:
         {m: resolve_img_size(m, (study.img_size or {}).get(m)) for m in streams},
         conf_thres=float(study.model.conf_thres),
         device=device,
+        copy=False,  # loaded for this run only
     )
     origin = (
         "weight files" if any(cfg.weights.get(m) for m in streams) else f"study {study.study} seed {cfg.seed}"
