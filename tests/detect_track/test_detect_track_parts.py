@@ -10,8 +10,8 @@ from uavfuse.detect_track.evaluate import RunFrames, calibrated_thresholds, perm
 from uavfuse.detect_track.report import detect_track_table, findings, tidy_rows, verdict
 from uavfuse.evaluation.scoring import Scored
 from uavfuse.fusion.methods import MethodOutput
-from uavfuse.fusion.switching import Thresholds
 from uavfuse.records.paired import PairedFrames, StreamFrames
+from uavfuse.switching.switcher import Thresholds
 
 
 def _paired(n: int, sequences: np.ndarray) -> PairedFrames:

@@ -10,18 +10,9 @@ import pytest
 from uavfuse.errors import ConfigError
 from uavfuse.report.collect import CELL, StudyRuns, canonical, missing_runs
 from uavfuse.report.figures import NoData, band, reliability_bins
+from uavfuse.report.layout import Block, Column, Stat, Table, Text, aggregate, bold_best
 from uavfuse.report.render import stat_md, stat_tex, tex_escape, to_latex, to_markdown
-from uavfuse.report.tables import (
-    NOT_AVAILABLE_ATTRIBUTES,
-    Block,
-    Column,
-    Stat,
-    Table,
-    Text,
-    _bold_best,
-    aggregate,
-    attribute_table,
-)
+from uavfuse.report.tables import NOT_AVAILABLE_ATTRIBUTES, attribute_table
 
 
 def test_stat_formats():
@@ -85,11 +76,11 @@ def test_aggregate_uses_ddof1_and_ignores_nan():
 
 def test_bold_best_ties_direction_and_dagger():
     cells = [Stat(0.9004, 0, 2), Stat(0.8996, 0, 2), Stat(0.95, 0, 2, mark="dagger"), Stat(0.1, 0, 0)]
-    bold = [c.bold for c in _bold_best(cells, True)]
+    bold = [c.bold for c in bold_best(cells, True)]
     assert bold == [True, True, False, False]  # 0.900 == 0.900 at 3 decimals; † not ranked; n=0 skipped
-    assert [c.bold for c in _bold_best(cells, False)] == [True, True, False, False]
-    assert [c.bold for c in _bold_best(cells[:2] + [Stat(0.5, 0, 2)], False)] == [False, False, True]
-    assert not any(c.bold for c in _bold_best(cells, None))
+    assert [c.bold for c in bold_best(cells, False)] == [True, True, False, False]
+    assert [c.bold for c in bold_best(cells[:2] + [Stat(0.5, 0, 2)], False)] == [False, False, True]
+    assert not any(c.bold for c in bold_best(cells, None))
 
 
 def test_band_interpolates_on_the_common_range():

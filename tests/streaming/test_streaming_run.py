@@ -16,15 +16,15 @@ from video_factory import SIZES, default_labels, write_frames, write_labels, wri
 
 from uavfuse.data import AntiUAVDataset, DatasetError, PairingWarning
 from uavfuse.evaluation import evaluate_records
-from uavfuse.fusion.detect_track import DetectTrack, frame_outputs
 from uavfuse.fusion.methods import StreamOutputs, apply_method
-from uavfuse.fusion.switching import Thresholds
 from uavfuse.records.inference import predict_split
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import validate_records
 from uavfuse.streaming.inputs import open_sequence, open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import FRAMES_FILE, SUMMARY_FILE, VIDEO_FILE, run_detect
+from uavfuse.switching.loop import DetectTrack, frame_outputs
+from uavfuse.switching.switcher import Thresholds
 from uavfuse.tracker.runtime import TrackedBox
 
 HW = (64, 96)

@@ -2,7 +2,7 @@
 
 Detections are the streams' records (every frame: detect-track needs ``data.frame_stride = 1``); the
 frames are decoded once per sequence, in order, and shared by every run; each run is one
-:class:`~uavfuse.fusion.detect_track.DetectTrack` per sequence with its own
+:class:`~uavfuse.switching.loop.DetectTrack` per sequence with its own
 :class:`~uavfuse.tracker.runtime.StreamTracker` per stream (the networks are shared, the states are not).
 
 A run's frames become a :class:`~uavfuse.fusion.methods.MethodOutput` (the deciding branch's fused opinion,
@@ -30,10 +30,10 @@ import torch
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import Scored, score_candidates, split_metrics
-from uavfuse.fusion.detect_track import DetectTrack, frame_outputs, outcomes_output
 from uavfuse.fusion.methods import MethodOutput, StreamOutputs, method_modalities
-from uavfuse.fusion.switching import PERCENTILE, Thresholds
 from uavfuse.records.paired import PairedFrames
+from uavfuse.switching.loop import DetectTrack, frame_outputs, outcomes_output
+from uavfuse.switching.switcher import PERCENTILE, Thresholds
 from uavfuse.tracker.model import SiamTracker
 from uavfuse.tracker.runtime import StreamTracker
 

@@ -27,7 +27,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from uavfuse.report.figures import save_figure
-from uavfuse.report.tables import DISPLAY, Block, Column, Stat, Table, Text, aggregate
+from uavfuse.report.layout import DISPLAY, Block, Column, Stat, Table, Text, aggregate
 
 METRICS = ("acc", "miou", "track_share", "switches_per_100")
 TOL = 0.005

@@ -50,7 +50,6 @@ from uavfuse.detector.device import resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import calibrate_theta, score_candidates, split_metrics
 from uavfuse.fusion.methods import BELIEF_FUSION, FUSION_ORDER, STREAM_METHODS, apply_method
-from uavfuse.fusion.switching import sensitivity_grid
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.report.render import write_table
@@ -62,6 +61,7 @@ from uavfuse.study.networks import load_tracker
 from uavfuse.study.trained import TrainedSeed, write_detect_track
 from uavfuse.study.training import parse_settings
 from uavfuse.study.workers import run_in_workers
+from uavfuse.switching.switcher import sensitivity_grid
 from uavfuse.tracker.runtime import VERIFICATION_STAGE
 
 SPLITS = ("val", "test")

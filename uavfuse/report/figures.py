@@ -30,7 +30,7 @@ from matplotlib.figure import Figure
 from uavfuse.metrics import auroc, overlap_coefficient
 
 from .collect import METHODS
-from .tables import DISPLAY
+from .layout import DISPLAY
 
 GRID_POINTS = 101
 SIGMA2_BINS = 40

@@ -1,4 +1,4 @@
-"""Writers for :class:`~uavfuse.report.tables.Table`: tidy CSV, Markdown pipe table, LaTeX tabular.
+"""Writers for :class:`~uavfuse.report.layout.Table`: tidy CSV, Markdown pipe table, LaTeX tabular.
 
 Number format: ``mean ± std`` (LaTeX ``$0.944 \\pm 0.022$``); one seed → ``0.944 ± —``
 (``$0.944 \\pm \\mbox{---}$``); no finite value → ``—``. Bold: ``**…**`` / ``$\\mathbf{…}$``;
@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .tables import Stat, Table, Text
+from .layout import Stat, Table, Text
 
 _TEX_SPECIAL = {
     "\\": r"\textbackslash{}",

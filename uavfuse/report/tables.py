@@ -1,5 +1,6 @@
 """The study's tables (DESIGN.md §5, seed-study.tex) as data: a tidy frame for the CSV and a layout
-(columns, blocks of rows of cells) that :mod:`uavfuse.report.render` writes as Markdown and LaTeX.
+(columns, blocks of rows of cells; the table model of :mod:`uavfuse.report.layout`) that
+:mod:`uavfuse.report.render` writes as Markdown and LaTeX.
 
 Conventions:
 
@@ -22,18 +23,21 @@ import numpy as np
 import pandas as pd
 
 from .collect import METHODS, SPLITS
+from .layout import (
+    DISPLAY,
+    Block,
+    Cell,
+    Column,
+    Stat,
+    Table,
+    Text,
+    aggregate,
+    bold_best,
+    ordered_methods,
+    unavailable,
+)
 from .study_reference import PUBLISHED_REFERENCES, REFERENCE_NOTE
 
-DISPLAY = {
-    "ir": "IR",
-    "rgb": "RGB",
-    "abf": "ABF",
-    "dbf": "DBF",
-    "dbf_doc": "DBF-doc",
-    "naive": "Naive",
-    "gated": "Gated",
-    "dms": "DMS",
-}
 SPLIT_LABEL = {"val": "Val.", "test": "Test"}
 ALL_ROW = "ALL"
 ATTRIBUTE_ROWS = ("TC", "FM", "SV", "LI", "LR", "OV", "OC")
@@ -51,72 +55,6 @@ PROTOCOL_CAPTION = (
 
 
 @dataclass(frozen=True)
-class Stat:
-    """A mean ± std over ``n`` seeds, shown with ``digits`` decimals (``fmt`` "f") or significant
-    digits in scientific notation (``fmt`` "e"); ``percent`` shows 100 × value with a % sign."""
-
-    mean: float
-    std: float
-    n: int
-    digits: int = 3
-    fmt: str = "f"
-    percent: bool = False
-    bold: bool = False
-    mark: str = ""
-
-    def rounded(self) -> float:
-        """The mean as displayed (for ranking ties)."""
-        value = self.mean * (100 if self.percent else 1)
-        return float(f"{value:.{self.digits}{self.fmt}}")
-
-
-@dataclass(frozen=True)
-class Text:
-    """A text cell; ``tex`` is raw LaTeX (None → ``md`` escaped)."""
-
-    md: str
-    tex: str | None = None
-
-
-Cell = Stat | Text
-
-
-@dataclass(frozen=True)
-class Column:
-    """A column header (Markdown and raw LaTeX), its LaTeX alignment and optional spanning group
-    (``group_tex``: its raw LaTeX, None → ``group`` escaped)."""
-
-    md: str
-    tex: str
-    align: str = "c"
-    group: str = ""
-    group_tex: str | None = None
-
-
-@dataclass(frozen=True)
-class Block:
-    """Rows separated from the next block by a rule; ``title`` is a full-width italic row above."""
-
-    rows: tuple[tuple[Cell, ...], ...]
-    title: str = ""
-
-
-@dataclass(frozen=True)
-class Table:
-    """One table: ``key`` is the file stem; ``tidy`` the CSV; ``available`` False means the table
-    holds a single note (``tidy`` then has one ``note`` column)."""
-
-    key: str
-    title: str
-    caption: str
-    tidy: pd.DataFrame
-    columns: tuple[Column, ...]
-    blocks: tuple[Block, ...]
-    notes: tuple[str, ...] = ()
-    available: bool = True
-
-
-@dataclass(frozen=True)
 class Metric:
     """A metric column: run metric name, headers, direction (True = higher is better, None = not
     ranked) and decimals."""
@@ -128,28 +66,6 @@ class Metric:
     digits: int = 3
 
 
-def unavailable(key: str, title: str, message: str) -> Table:
-    """A table that says why it is empty, in all three formats."""
-    return Table(
-        key=key,
-        title=title,
-        caption=message,
-        tidy=pd.DataFrame({"note": [message]}),
-        columns=(Column("Note", "Note", "l"),),
-        blocks=(Block(((Text(message),),)),),
-        available=False,
-    )
-
-
-def aggregate(tidy: pd.DataFrame, keys: Sequence[str], value: str = "value") -> pd.DataFrame:
-    """mean, std (ddof=1), n, min, max of finite ``value`` per ``keys`` group (keys as columns)."""
-    finite = tidy[np.isfinite(tidy[value].to_numpy(float))]
-    grouped = finite.groupby(list(keys), sort=False)[value]
-    out = grouped.agg(mean="mean", std="std", n="count", min="min", max="max").reset_index()
-    out["n"] = out["n"].astype(int)
-    return out
-
-
 def _lookup(agg: pd.DataFrame, keys: Sequence[str]) -> dict[tuple, tuple[float, float, int]]:
     cols = [*keys, "mean", "std", "n"]
     return {tuple(r[: len(keys)]): tuple(r[len(keys) :]) for r in agg[cols].itertuples(index=False)}
@@ -158,26 +74,6 @@ def _lookup(agg: pd.DataFrame, keys: Sequence[str]) -> dict[tuple, tuple[float, 
 def _stat(found: dict, key: tuple, **style) -> Stat:
     mean, std, n = found.get(key, (float("nan"), float("nan"), 0))
     return Stat(float(mean), float(std), int(n), **style)
-
-
-def _bold_best(cells: Sequence[Stat], higher: bool | None) -> list[Stat]:
-    """Bold the best displayed mean among finite, unmarked cells (all ties)."""
-    if higher is None:
-        return list(cells)
-    ranked = [c.rounded() for c in cells if c.n > 0 and np.isfinite(c.mean) and not c.mark]
-    if not ranked:
-        return list(cells)
-    best = max(ranked) if higher else min(ranked)
-    return [
-        replace(c, bold=True) if c.n > 0 and not c.mark and np.isfinite(c.mean) and c.rounded() == best else c
-        for c in cells
-    ]
-
-
-def ordered_methods(present: Sequence[str]) -> list[str]:
-    """``present`` methods in the study's order (unknown ones after, sorted)."""
-    have = set(present)
-    return [m for m in METHODS if m in have] + sorted(have - set(METHODS))
 
 
 def _num(value: float, spec: str) -> Text:
@@ -226,7 +122,7 @@ def _split_method_table(
                 )
                 for m in rows_methods
             ]
-            columns.append(_bold_best(cells, spec.higher))
+            columns.append(bold_best(cells, spec.higher))
         label = Text(SPLIT_LABEL.get(split, split))
         extra = (extra_rows or {}).get(split, ())
         if extra:
@@ -487,7 +383,7 @@ def failure_table(metrics: pd.DataFrame) -> Table:
         for m in part:
             cells: list[Cell] = [_name(m)]
             for split in splits:
-                cells += _bold_best([_stat(found, (split, m, name)) for name in names], True)
+                cells += bold_best([_stat(found, (split, m, name)) for name in names], True)
             rows.append(tuple(cells))
         if rows:
             blocks.append(Block(tuple(rows)))
@@ -538,7 +434,7 @@ def attribute_table(stacked: pd.DataFrame | None, acc_variant: str, split: str =
         cells: list[Cell] = [Text(label), _num(sequences.get(subset, np.nan), ".0f")]
         for spec in ATTRIBUTE_METRICS:
             group = [_stat(found, (subset, m, spec.key), digits=spec.digits) for m in ATTRIBUTE_METHODS]
-            cells += _bold_best(group, spec.higher)
+            cells += bold_best(group, spec.higher)
         return tuple(cells)
 
     blocks = [Block(tuple(row(s) for s in flags))] if flags else []

@@ -21,7 +21,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from uavfuse.report.figures import COLOURS, plot_band, save_figure
-from uavfuse.report.tables import DISPLAY, ordered_methods
+from uavfuse.report.layout import DISPLAY, ordered_methods
 
 PANEL_COLUMNS = 4
 UNCERTAINTY_BINS = np.linspace(0.0, 1.0, 26)

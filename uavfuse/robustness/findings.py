@@ -13,7 +13,7 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from uavfuse.report.tables import DISPLAY
+from uavfuse.report.layout import DISPLAY
 
 TOLERANCE = 0.005
 TOP = 5

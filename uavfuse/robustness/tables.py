@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from uavfuse.report.tables import DISPLAY, Block, Column, Stat, Table, Text, aggregate, ordered_methods
+from uavfuse.report.layout import DISPLAY, Block, Column, Stat, Table, Text, aggregate, ordered_methods
 
 CONDITION = ["corruption", "modality", "severity", "split"]
 SETTING = ["method", "encoding", "lambda"]

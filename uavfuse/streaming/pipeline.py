@@ -8,7 +8,7 @@ the same frames ``detect`` decides exactly what the evaluation decides from the 
 Acc is accumulated as additive per-sequence counts (:func:`uavfuse.evaluation.scoring.acc_counts`), so
 memory stays constant however long the video is.
 
-With detect-track (``tracking``, a :class:`~uavfuse.fusion.detect_track.DetectTrack` of the same method) the
+With detect-track (``tracking``, a :class:`~uavfuse.switching.loop.DetectTrack` of the same method) the
 frames are decided one by one by the study's state machine, detectors and trackers, the same loop the
 detect-track study runs.
 
@@ -31,7 +31,6 @@ from torch import nn
 from uavfuse.data.stream import normalise_images
 from uavfuse.detector import fold_for_inference, inference_copy
 from uavfuse.evaluation.scoring import acc_counts, score_candidates
-from uavfuse.fusion.detect_track import DetectTrack, frame_outputs, outcomes_output
 from uavfuse.fusion.methods import (
     FUSION_ORDER,
     GateFn,
@@ -46,6 +45,7 @@ from uavfuse.records.paired import PairedFrames, pair_sequence_batch
 from uavfuse.streaming.inputs import PairedInput
 from uavfuse.streaming.reader import PairedBatch, paired_batches
 from uavfuse.streaming.threads import prefetch
+from uavfuse.switching.loop import DetectTrack, frame_outputs, outcomes_output
 
 REPORTED = 0.5  # the θ at which a detect-track output's emitted frames are its reported ones
 

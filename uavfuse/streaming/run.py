@@ -37,13 +37,13 @@ import numpy as np
 
 from uavfuse.console import Progress
 from uavfuse.errors import DatasetError
-from uavfuse.fusion.detect_track import DetectTrack
 from uavfuse.fusion.methods import LAMBDA_METHODS
 from uavfuse.staging import staged_dir
 from uavfuse.streaming.annotate import FusedView, StreamView, annotate, canvas_size
 from uavfuse.streaming.inputs import PairedInput
 from uavfuse.streaming.pipeline import BatchDecisions, Rule, StreamingDetector
 from uavfuse.streaming.threads import Sink
+from uavfuse.switching.loop import DetectTrack
 
 FRAMES_FILE = "frames.jsonl"
 VIDEO_FILE = "annotated.mp4"

@@ -13,7 +13,7 @@ What the command uses, all looked up read-only (it trains and evaluates nothing)
 - the gate MLP (``method=gated``): the study's gate of ``seed`` for the encoding;
 - with ``tracking=peak|verify``: the detect-track study's trackers of ``seed`` and its switching
   thresholds for this method on the default data (the manifest's ``detect_track`` part): the frames are
-  then decided by detect-track (:class:`uavfuse.fusion.detect_track.DetectTrack`), the loop
+  then decided by detect-track (:class:`uavfuse.switching.loop.DetectTrack`), the loop
   that study runs, and ``frames.jsonl`` and the video show each frame's state.
 
 The run itself is :func:`uavfuse.streaming.run.run_detect`.
@@ -38,7 +38,6 @@ from uavfuse.detector import YOLOv5, load_yolov5_state_dict, resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import check_theta
 from uavfuse.evidential import ENCODINGS
-from uavfuse.fusion.detect_track import DetectTrack
 from uavfuse.fusion.methods import (
     FUSION_ORDER,
     LAMBDA_METHODS,
@@ -46,12 +45,13 @@ from uavfuse.fusion.methods import (
     check_method,
     required_modalities,
 )
-from uavfuse.fusion.switching import Thresholds
 from uavfuse.streaming.inputs import PairedInput, open_sequence, open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import rule_label, run_detect
 from uavfuse.study.networks import baseline_model, load_gate, load_stage_model, load_tracker
 from uavfuse.study.trained import TrainedSeed
+from uavfuse.switching.loop import DetectTrack
+from uavfuse.switching.switcher import Thresholds
 from uavfuse.tracker.runtime import VERIFICATION_STAGE, VERIFICATIONS, StreamTracker
 
 OWN_METHOD = {modality: method for method, modality in STREAM_METHODS.items()}

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
-from uavfuse.fusion.detect_track import DetectTrack, tracked_outputs
 from uavfuse.fusion.methods import StreamOutputs, decide
-from uavfuse.fusion.switching import DETECT, TRACK, Thresholds
+from uavfuse.switching.loop import DetectTrack, tracked_outputs
+from uavfuse.switching.switcher import DETECT, TRACK, Thresholds
 from uavfuse.tracker.runtime import TrackedBox
 
 THRESHOLDS = Thresholds(cls_det=0.3, loc_det=0.5, cls_trk=0.5, loc_trk=0.8)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uavfuse.errors import ConfigError
-from uavfuse.fusion.switching import (
+from uavfuse.switching.switcher import (
     DETECT,
     TRACK,
     Signal,

@@ -5,8 +5,8 @@ columns' outputs, :class:`~uavfuse.fusion.methods.StreamOutputs` of one frame) a
 fuses the detections with the evaluation's code (:func:`~uavfuse.fusion.methods.decide`: operator, DMS, the
 gate signal), and, in TRACK, the trackers' outputs the same way (a tracker always reports a box; its
 ``objectness`` is the peak's score, for the objectness encoding). The state machine
-(:class:`~uavfuse.fusion.switching.Switcher`) decides from the two fused signals (the gate signal as u_fused,
-σ̂² of the DMS box as σ̂²_best):
+(:class:`~uavfuse.switching.switcher.Switcher`) decides from the two fused signals (the gate signal as
+u_fused, σ̂² of the DMS box as σ̂²_best):
 
 - a frame decided by a passing tracking reports the trackers' DMS box;
 - otherwise the detection decides it; when it passes, it reports the detection's DMS box and starts (or
@@ -35,7 +35,7 @@ from uavfuse.fusion.methods import (
     method_modalities,
     says_uav,
 )
-from uavfuse.fusion.switching import DETECT, TRACK, Signal, Switcher, Thresholds
+from uavfuse.switching.switcher import DETECT, TRACK, Signal, Switcher, Thresholds
 from uavfuse.tracker.runtime import TrackedBox
 
 
