@@ -10,9 +10,6 @@ per-modality training data, ``uavfuse.data.datamodule``, which needs torch and L
 access. The synthetic generator lives in ``uavfuse.data.synth``.
 """
 
-import importlib
-from typing import Any
-
 from uavfuse.data.attributes import (
     ANTIUAV410_ATT_ORDER,
     ATTRIBUTE_FLAGS,
@@ -42,6 +39,7 @@ from uavfuse.data.layout import (
 )
 from uavfuse.data.video import StreamInfo, iter_frames, probe_stream
 from uavfuse.errors import DatasetError
+from uavfuse.lazy import lazy_exports
 
 _LAZY = {
     "FrameCache": "uavfuse.data.frame_cache",
@@ -49,14 +47,7 @@ _LAZY = {
     "StreamDataConfig": "uavfuse.data.stream_config",
 }
 
-
-def __getattr__(name: str) -> Any:
-    """Import a lazily exported name (:data:`_LAZY`) on first access (PEP 562)."""
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_LAZY[name]), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _LAZY)
 
 
 __all__ = [

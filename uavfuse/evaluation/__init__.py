@@ -10,8 +10,7 @@ pandas) on first access, so the streaming detector scores frames (:mod:`~uavfuse
 without loading pandas.
 """
 
-import importlib
-from typing import Any
+from uavfuse.lazy import lazy_exports
 
 _LAZY = {
     "SPLITS": "uavfuse.evaluation.job",
@@ -21,14 +20,7 @@ _LAZY = {
     "evaluate_records": "uavfuse.evaluation.job",
 }
 
-
-def __getattr__(name: str) -> Any:
-    """Import a lazily exported name (:data:`_LAZY`) on first access (PEP 562)."""
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_LAZY[name]), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _LAZY)
 
 
 __all__ = ["SPLITS", "THETA_GRID", "Evaluation", "evaluate_method", "evaluate_records"]

@@ -5,9 +5,7 @@ stages' settings in :mod:`uavfuse.stages.configs`. Importing this package loads 
 LightningModules are exported lazily, on first access, so the settings import without Lightning.
 """
 
-import importlib
-from typing import Any
-
+from uavfuse.lazy import lazy_exports
 from uavfuse.stages.configs import (
     DetectorStageConfig,
     EvidentialConfig,
@@ -24,14 +22,7 @@ _LAZY = {
     "TrackerStage": "uavfuse.stages.tracker",
 }
 
-
-def __getattr__(name: str) -> Any:
-    """Import a lazily exported name (:data:`_LAZY`) on first access (PEP 562)."""
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_LAZY[name]), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _LAZY)
 
 
 __all__ = [

@@ -12,10 +12,8 @@ Importing this package loads only ``config`` (what a study's config composes wit
 names are exported lazily, on first access.
 """
 
-import importlib
-from typing import Any
-
 from uavfuse.data.synth.config import SynthConfig, config_hash, validate_config
+from uavfuse.lazy import lazy_exports
 
 _LAZY = {
     "ModalityLabels": "uavfuse.data.synth.labels",
@@ -26,14 +24,7 @@ _LAZY = {
     "generate_dataset": "uavfuse.data.synth.writer",
 }
 
-
-def __getattr__(name: str) -> Any:
-    """Import a lazily exported name (:data:`_LAZY`) on first access (PEP 562)."""
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(_LAZY[name]), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _LAZY)
 
 
 __all__ = [
