@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 from study_factory import CONF, compose_study, config_leaves
 from study_factory import run_cli as uavfuse
 
-from uavfuse.config import StudyConfig, TrainerConfig, stream_cfg
+from uavfuse.config import StudyConfig, TrainerConfig, stream_cfg, stream_group
 from uavfuse.data.stream_config import StreamDataConfig, as_stream_config
 from uavfuse.errors import ConfigError
 
@@ -137,6 +137,16 @@ def test_stream_overrides_change_one_stream_only():
     assert infrared.train.baseline.max_steps == cfg.train.baseline.max_steps != 7
     assert visible.data.train_crop == infrared.data.train_crop == 32
     assert visible.data.img_size == list(cfg.img_size.visible)
+
+
+def test_one_group_of_a_stream_is_that_group_of_its_whole_config():
+    overrides = ["experiment=smoke", "+stream_overrides.visible.model.conf_thres=0.4"]
+    cfg = compose_study([*overrides, "model.init_from=${paths.root}/yolov5s.pt"])
+    for modality in ("visible", "infrared"):
+        whole = OmegaConf.to_container(stream_cfg(cfg, modality).model)
+        assert dataclasses.asdict(stream_group(cfg, modality, "model")) == whole
+    assert stream_group(cfg, "visible", "model").conf_thres == 0.4 != cfg.model.conf_thres
+    assert stream_group(cfg, "infrared", "model").init_from == f"{cfg.paths.root}/yolov5s.pt"
 
 
 def test_a_stream_override_outside_data_model_train_is_refused():

@@ -390,7 +390,10 @@ def stream_group(cfg: DictConfig, modality: str, group: str) -> Any:
     """``group`` (one of :data:`STREAM_OVERRIDE_GROUPS`) of the study config ``cfg`` as stream ``modality``
     has it, ``stream_overrides.<modality>.<group>`` merged on top, as its schema's dataclass: one group
     of :func:`stream_cfg` without copying the whole config (``data.img_size`` is left as ``cfg`` has it)."""
-    return OmegaConf.to_object(OmegaConf.merge(cfg[group], stream_overrides(cfg, modality).get(group, {})))
+    node = cfg[group]
+    resolved = OmegaConf.to_container(node, resolve=True)  # interpolations resolve against the whole config
+    merged = OmegaConf.merge(OmegaConf.structured(OmegaConf.get_type(node)), resolved)
+    return OmegaConf.to_object(OmegaConf.merge(merged, stream_overrides(cfg, modality).get(group, {})))
 
 
 def group_config(cfg: Any, name: str, schema: type) -> Any:
