@@ -392,8 +392,8 @@ def stream_group(cfg: DictConfig, modality: str, group: str) -> Any:
     of :func:`stream_cfg` without copying the whole config (``data.img_size`` is left as ``cfg`` has it)."""
     node = cfg[group]
     resolved = OmegaConf.to_container(node, resolve=True)  # interpolations resolve against the whole config
-    merged = OmegaConf.merge(OmegaConf.structured(OmegaConf.get_type(node)), resolved)
-    return OmegaConf.to_object(OmegaConf.merge(merged, stream_overrides(cfg, modality).get(group, {})))
+    merged = OmegaConf.merge(resolved, stream_overrides(cfg, modality).get(group, {}))
+    return group_config({group: merged}, group, OmegaConf.get_type(node))
 
 
 def group_config(cfg: Any, name: str, schema: type) -> Any:
