@@ -41,9 +41,9 @@ from uavfuse.detector.precision import cpu_summary
 from uavfuse.streaming.inputs import open_videos
 from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.streaming.run import run_detect
-from uavfuse.study.networks import baseline_model, load_stage_model
-from uavfuse.study.trained import MissingTrainedError, TrainedSeed
-from uavfuse.study.training import parse_settings
+from uavfuse.workflow.networks import baseline_model, load_stage_model
+from uavfuse.workflow.trained import MissingTrainedError, TrainedSeed
+from uavfuse.workflow.training import parse_settings
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 MODALITIES = ("visible", "infrared")

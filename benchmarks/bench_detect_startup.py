@@ -40,9 +40,9 @@ from uavfuse.config import register_configs
 from uavfuse.data.synth import generate_dataset
 from uavfuse.data.synth.config import SplitSizes, as_synth_config
 from uavfuse.detector.precision import cpu_summary
-from uavfuse.study.networks import baseline_model
-from uavfuse.study.trained import MissingTrainedError, TrainedSeed
-from uavfuse.study.training import parse_settings
+from uavfuse.workflow.networks import baseline_model
+from uavfuse.workflow.trained import MissingTrainedError, TrainedSeed
+from uavfuse.workflow.training import parse_settings
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 UAVFUSE = Path(sys.executable).with_name("uavfuse")

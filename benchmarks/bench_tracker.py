@@ -24,9 +24,9 @@ from hydra import compose, initialize_config_dir
 
 from uavfuse.config import register_configs, stream_cfg
 from uavfuse.detector.precision import cpu_summary
-from uavfuse.study.networks import baseline_model, tracker_network
-from uavfuse.study.training import parse_settings
 from uavfuse.tracker.runtime import StreamTracker
+from uavfuse.workflow.networks import baseline_model, tracker_network
+from uavfuse.workflow.training import parse_settings
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 FRAME = (512, 640)  # H, W: the thermal stream's native size

@@ -11,7 +11,7 @@ The model, stage recipe, batch size, crop and precision come from the composed C
   stage's :class:`~uavfuse.detector.loss.DetectionLoss` with its per-step seeded generator, zero_grad,
   backward, gradient-norm clipping, the SGD step and the EMA update, in a plain Python loop;
 - lightning: :class:`~uavfuse.stages.baseline.BaselineStage` through the study's Trainer
-  (``uavfuse.study.training._trainer``: checkpoint callback, log cadence, precision, Lightning's bar
+  (``uavfuse.workflow.training._trainer``: checkpoint callback, log cadence, precision, Lightning's bar
   when interactive) with the callbacks a stage adds (throughput, progress lines) on an in-memory
   loader yielding that batch (no data workers); ``--mlflow`` adds the study's MLflow logger (a
   temporary sqlite database) and its learning-rate monitor.
@@ -45,7 +45,7 @@ from uavfuse.config import register_configs
 from uavfuse.detector.precision import cpu_summary
 from uavfuse.stages.baseline import BaselineStage
 from uavfuse.stages.progress import StageProgress
-from uavfuse.study import training
+from uavfuse.workflow import training
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 MODALITY = "infrared"

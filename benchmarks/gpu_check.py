@@ -39,8 +39,8 @@ from hydra import compose, initialize_config_dir
 
 from uavfuse.bench import device_name, run_bench
 from uavfuse.config import register_configs
-from uavfuse.study.networks import STAGE_HEADS, baseline_model
-from uavfuse.study.training import parse_settings
+from uavfuse.workflow.networks import STAGE_HEADS, baseline_model
+from uavfuse.workflow.training import parse_settings
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 UAVFUSE = Path(sys.executable).with_name("uavfuse")

@@ -17,7 +17,7 @@ defaults:
 hydra:
   callbacks:
     study:                  # MLflow database, experiment and parent run before a multirun; report after
-      _target_: uavfuse.study.sweep.StudySweepCallback
+      _target_: uavfuse.workflow.sweep.StudySweepCallback
   run:
     dir: ${paths.root}/outputs/${study}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:

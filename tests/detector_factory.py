@@ -5,8 +5,8 @@ whose opinion varies with the image, and a model stored as a stage's weights art
 import torch
 
 from uavfuse.detector import YOLOv5
-from uavfuse.study.artifacts import Artifact, ArtifactStore
-from uavfuse.study.networks import WEIGHTS_FILE
+from uavfuse.workflow.artifacts import Artifact, ArtifactStore
+from uavfuse.workflow.networks import WEIGHTS_FILE
 
 ANCHORS = [[[6, 6], [8, 8], [10, 10]], [[12, 12], [16, 16], [20, 20]]]
 

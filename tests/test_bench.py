@@ -32,7 +32,7 @@ from uavfuse.detector.postprocess import FrameDetections
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import GateMLP
 from uavfuse.fusion.methods import METHODS, decide
-from uavfuse.study.mlflow_runs import ensure_experiment, log_bench, start_run
+from uavfuse.workflow.mlflow_runs import ensure_experiment, log_bench, start_run
 
 SIZES = {"infrared": (80, 64), "visible": (96, 64)}  # (W, H) of the tiny videos
 FRAMES = 4

@@ -156,7 +156,7 @@ def test_a_stream_override_outside_data_model_train_is_refused():
 
 
 def test_the_detect_track_paper_experiment_is_the_appendix_on_siamcar():
-    from uavfuse.detect_track.trackers import stage_config
+    from uavfuse.studies.detect_track.trackers import stage_config
 
     cfg = compose_study(["experiment=detect_track_paper"])
     dt = cfg.detect_track

@@ -20,9 +20,9 @@ from uavfuse.evaluation import Evaluation
 from uavfuse.fusion.methods import apply_method
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import read_records
-from uavfuse.study.artifacts import ArtifactStore
-from uavfuse.study.mlflow_runs import ensure_experiment, log_evaluation
-from uavfuse.study.trained import MANIFESTS, TrainedSeed
+from uavfuse.workflow.artifacts import ArtifactStore
+from uavfuse.workflow.mlflow_runs import ensure_experiment, log_evaluation
+from uavfuse.workflow.trained import MANIFESTS, TrainedSeed
 
 pytestmark = pytest.mark.slow
 
@@ -162,7 +162,7 @@ def test_a_changed_evaluation_setting_re_evaluates_and_the_report_follows(main_j
 
 
 def test_new_evaluation_code_re_evaluates(main_job, monkeypatch):
-    import uavfuse.study.evaluations as study
+    import uavfuse.workflow.evaluations as study
 
     monkeypatch.setattr(study, "code_version", lambda: "touched")
     uavfuse("run", "experiment=smoke", "eval.methods=[abf]", "bench.enabled=false", "report.enabled=false")
@@ -383,8 +383,10 @@ def test_a_copied_study_opens_elsewhere_whatever_the_code_version_precision_and_
     assert summary["theta_cls"] == cell["metrics.val/theta_cls"].iloc[0]
     assert all(path.startswith(str(copy)) for path in summary["weights"].values())
     # a later code version, another precision answer and a GPU-trained study's accelerator change nothing
-    monkeypatch.setattr("uavfuse.study.evaluations.code_version", lambda: "edited")
-    monkeypatch.setattr("uavfuse.study.training.train_precision", lambda *a, **k: pytest.fail("recomputed"))
+    monkeypatch.setattr("uavfuse.workflow.evaluations.code_version", lambda: "edited")
+    monkeypatch.setattr(
+        "uavfuse.workflow.training.train_precision", lambda *a, **k: pytest.fail("recomputed")
+    )
     again, decided_again = detect(tmp_path / "again", "trainer.accelerator=gpu", "train.precision=bf16-mixed")
     assert again["theta_cls"] == summary["theta_cls"] and again["weights"] == summary["weights"]
     assert decided_again == decided
@@ -505,8 +507,8 @@ def test_the_detect_track_study_runs_siamcars_architecture_from_a_local_checkpoi
 ):
     import torch
 
-    from uavfuse.study import networks
     from uavfuse.tracker.model import siamcar_tracker
+    from uavfuse.workflow import networks
 
     # SiamCAR's strides and geometry at tiny widths: a full ResNet-50 would take minutes per frame here
     tiny = {"width": 8, "blocks": (1, 1, 1, 1), "adjusted": 32}

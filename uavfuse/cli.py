@@ -5,7 +5,8 @@
 (the package is installed editable) and the command's primary config. Everything after the words is
 Hydra's: overrides (``key=value``), ``--help``, ``--cfg job``, ``-m`` and so on; with no command words
 (``uavfuse -m experiment=paper``) the command is ``run``. The tasks below are thin: each calls one
-plain function of the study driver (:mod:`uavfuse.study.driver`) or the synthetic generator and prints
+study (:mod:`uavfuse.studies`), one plain function of the main study (:mod:`uavfuse.studies.main.study`)
+or the synthetic generator, and prints
 its result. They import that code when they run, so ``uavfuse --help`` stays fast.
 """
 
@@ -130,50 +131,32 @@ def synth(cfg: DictConfig) -> None:
     print(f"  config_hash {summary.config_hash}")
 
 
-TASKS = ("study", "robustness", "detect_track")
-
-
 def run(cfg: DictConfig) -> None:
-    """``uavfuse run``: the main job (or, under ``-m``, one sweep job); ``task=robustness`` (``experiment=
-    robustness``) the robustness study of the trained main job instead, ``task=detect_track``
-    (``experiment=detect_track``) its detect-track study."""
-    from uavfuse.errors import ConfigError
+    """``uavfuse run``: the study that ``task`` names (``uavfuse.studies.TASKS``): the main job (or, under
+    ``-m``, one sweep job), ``task=robustness`` (``experiment=robustness``) the robustness study of the
+    trained main job, ``task=detect_track`` (``experiment=detect_track``) its detect-track study."""
+    from uavfuse.studies import study_of
 
-    if cfg.task not in TASKS:
-        raise ConfigError(f"task must be one of {TASKS}, got {cfg.task!r}")
-    if cfg.task == "robustness":
-        from uavfuse.robustness import run_robustness
-
-        print(run_robustness(cfg).summary())
-        return
-    if cfg.task == "detect_track":
-        from uavfuse.detect_track import run_detect_track
-
-        print(run_detect_track(cfg).summary())
-        return
-    from uavfuse.study import driver
-
-    bench, report = driver.main_job(cfg)
-    if bench is not None:
-        print(bench.table.to_string())
-    if report is not None:
-        print(report.summary())
+    result = study_of(cfg).run()
+    summary = "" if result is None else result.summary()
+    if summary:
+        print(summary)
 
 
 def train(cfg: DictConfig) -> None:
     """``uavfuse train``: both streams' stages and a gate per encoding for every seed."""
-    from uavfuse.study import driver
+    from uavfuse.studies.main import study as main_study
 
-    for seed, artifacts in driver.train_all(cfg).items():
+    for seed, artifacts in main_study.train_all(cfg).items():
         for encoding, gate in artifacts.gates.items():
             print(f"seed {seed}: gate ({encoding}) {gate.path}")
 
 
 def infer(cfg: DictConfig) -> None:
     """``uavfuse infer``: per-frame records of both streams on every split for every seed."""
-    from uavfuse.study import driver
+    from uavfuse.studies.main import study as main_study
 
-    for seed, artifacts in driver.infer_all(cfg).items():
+    for seed, artifacts in main_study.infer_all(cfg).items():
         for split, streams in artifacts.records.items():
             for modality, artifact in streams.items():
                 print(f"seed {seed} {split:5s} {modality:9s} {artifact.path / 'records.parquet'}")
@@ -181,7 +164,7 @@ def infer(cfg: DictConfig) -> None:
 
 def detect(cfg: DictConfig) -> None:
     """``uavfuse detect``: stream a video pair (or a sequence folder) through a trained study."""
-    from uavfuse.streaming.study import detect as run_detect
+    from uavfuse.streaming.detect import detect as run_detect
 
     summary = run_detect(cfg, started=STARTED)
     fps = summary["fps"]
@@ -194,25 +177,25 @@ def detect(cfg: DictConfig) -> None:
 
 def report(cfg: DictConfig) -> None:
     """``uavfuse report``: rebuild ``reports/<study>/`` from MLflow."""
-    from uavfuse.study import driver
+    from uavfuse.studies.main import study as main_study
 
-    print(driver.rebuild_report(cfg).summary())
+    print(main_study.rebuild_report(cfg).summary())
 
 
 def plan(cfg: DictConfig) -> None:
     """``uavfuse plan`` (``make sweep DRY=1``): print the plan of the sweep these overrides describe."""
     from hydra.core.hydra_config import HydraConfig
 
-    from uavfuse.study.plan import sweep_plan
+    from uavfuse.workflow.plan import sweep_plan
 
     print(sweep_plan(cfg, HydraConfig.get()).render())
 
 
 def bench(cfg: DictConfig) -> None:
     """``uavfuse bench``: the efficiency run alone."""
-    from uavfuse.study import driver
+    from uavfuse.studies.main import study as main_study
 
-    result = driver.bench_only(cfg)
+    result = main_study.bench_only(cfg)
     print("an identical bench run exists: nothing timed" if result is None else result.table.to_string())
 
 

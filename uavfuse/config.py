@@ -162,7 +162,7 @@ class ReportConfig:
 
 @dataclass
 class PlanConfig:
-    """The dry run of a sweep (``uavfuse plan``, ``make sweep DRY=1``; ``uavfuse.study.plan``):
+    """The dry run of a sweep (``uavfuse plan``, ``make sweep DRY=1``; ``uavfuse.workflow.plan``):
     ``images_per_s`` the training throughput its GPU-hours divide by (one figure for every stage; None:
     measured here, ``measure_steps`` timed training steps per stage phase and stream, of
     ``measure_batch`` images on the CPU and of the stage's own batch on a GPU); ``train_pins`` the
@@ -198,11 +198,11 @@ class ViewConfig:
 
 @dataclass
 class RobustnessConfig:
-    """The robustness study (``task: robustness``, ``make run EXP=robustness``; ``uavfuse.robustness``):
-    the study's trained detectors under every corruption of ``degrade`` on ``split``, every
-    ``frame_stride``-th record frame, each method × ``encodings`` (× ``lambdas`` for DBF / DBF-doc), θ_cls
-    calibrated on clean val; ``extra_view`` and ``view_methods`` its N-view section; ``workers`` processes
-    run the corrupted streams' inference side by side; the report goes to ``out``."""
+    """The robustness study (``task: robustness``, ``make run EXP=robustness``;
+    ``uavfuse.studies.robustness``): the study's trained detectors under every corruption of ``degrade`` on
+    ``split``, every ``frame_stride``-th record frame, each method × ``encodings`` (× ``lambdas`` for DBF /
+    DBF-doc), θ_cls calibrated on clean val; ``extra_view`` and ``view_methods`` its N-view section;
+    ``workers`` processes run the corrupted streams' inference side by side; the report goes to ``out``."""
 
     split: str = "test"
     frame_stride: int = 12
@@ -222,8 +222,8 @@ def _tracker_stage(phase: str, **values: Any) -> Any:
 @dataclass
 class DetectTrackConfig:
     """The detect-track study (``task: detect_track``, ``make run EXP=detect_track``;
-    ``uavfuse.detect_track``): per seed and stream a tracker on the main job's detector backbone, trained
-    in the stages ``siamcar`` → ``gaussian`` → ``evidential`` → ``verify`` (``TrackerStageConfig``) on
+    ``uavfuse.studies.detect_track``): per seed and stream a tracker on the main job's detector backbone,
+    trained in the stages ``siamcar`` → ``gaussian`` → ``evidential`` → ``verify`` (``TrackerStageConfig``) on
     template/search pairs of the train split (``pairs_gap`` frames apart, the search crop moved by up to
     ``pairs_shift`` of its side and scaled by up to ``exp(±pairs_scale)``); ``methods`` × ``configurations``
     evaluated on ``data`` (``default``: the study's dataset; ``reappearance``: the synthetic preset

@@ -7,5 +7,5 @@ defaults:
 
 devices: 4
 # Explicit, so trainer.devices=1 runs the same DDP path (make gpu-check). The Gaussian stage's trainer
-# adds unused-parameter detection (uavfuse.study.training.stage_strategy).
+# adds unused-parameter detection (uavfuse.workflow.training.stage_strategy).
 strategy: ddp

@@ -21,7 +21,7 @@ from uavfuse.evaluation.version import PACKAGE, code_version, source_files
 from uavfuse.fusion.methods import apply_method
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import validate_records
-from uavfuse.study.mlflow_runs import (
+from uavfuse.workflow.mlflow_runs import (
     end_run,
     ensure_experiment,
     finished_run,

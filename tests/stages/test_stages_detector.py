@@ -17,7 +17,7 @@ from uavfuse.stages.baseline import BaselineStage, DetectorStageConfig
 from uavfuse.stages.common import OptimConfig, StepSchedule
 from uavfuse.stages.evidential import EvidentialConfig, EvidentialStage
 from uavfuse.stages.gaussian import GaussianConfig, GaussianStage
-from uavfuse.study.training import stage_strategy
+from uavfuse.workflow.training import stage_strategy
 
 pytestmark = pytest.mark.slow  # trains detector stages
 
@@ -179,7 +179,7 @@ def test_a_fit_is_the_bare_recipe_bit_for_bit(tmp_path):
 @pytest.mark.parametrize("which", ["baseline", "gaussian", "evidential"])
 def test_every_stage_trains_under_ddp_as_without_it(which):
     """One CPU process under DDP (gloo) with the strategy and sampler setting its trainer gets
-    (``uavfuse.study.training``): the same weights as without DDP."""
+    (``uavfuse.workflow.training``): the same weights as without DDP."""
     optim = OptimConfig(warmup_epochs=0, warmup_min_steps=1)
     builders = {
         "baseline": lambda: BaselineStage(

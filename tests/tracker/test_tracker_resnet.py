@@ -17,12 +17,12 @@ from uavfuse.data.stream import normalise_images
 from uavfuse.detector import YOLOv5
 from uavfuse.errors import CheckpointError, ConfigError
 from uavfuse.stages.tracker import TrackerStage, TrackerStageConfig
-from uavfuse.study.networks import tracker_network
 from uavfuse.tracker.checkpoint import load_siamcar_checkpoint
 from uavfuse.tracker.geometry import SIAMCAR
 from uavfuse.tracker.model import siamcar_tracker
 from uavfuse.tracker.pairs import TrackingPairs
 from uavfuse.tracker.resnet import SiamCARBackbone, SiamCARResNet
+from uavfuse.workflow.networks import tracker_network
 
 TINY = {"width": 8, "blocks": (1, 1, 1, 1), "adjusted": 32}  # same strides and geometry, tiny widths
 
@@ -234,7 +234,7 @@ def test_the_backbone_trains_only_from_its_epoch_at_its_scale(tmp_path):
 
 
 def test_a_stage_starts_from_the_same_network_in_any_process():
-    from uavfuse.detect_track.trackers import stage_network
+    from uavfuse.studies.detect_track.trackers import stage_network
 
     detector = YOLOv5.variant("tiny", levels=(3, 4), gaussian=True, evidential=True)
     torch.manual_seed(1)  # what earlier work left in the generator must not matter

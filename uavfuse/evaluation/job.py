@@ -2,13 +2,13 @@
 
 θ_cls is calibrated on val (``theta="auto"``: the grid of :data:`THETA_GRID`, best Acc) or fixed, and
 the same θ is applied unchanged on test. The result is what an MLflow evaluation run logs (see
-``uavfuse.study.mlflow_runs``): scalar metrics keyed ``<split>/<name>``, and per split the
+``uavfuse.workflow.mlflow_runs``): scalar metrics keyed ``<split>/<name>``, and per split the
 sparsification curve, reliability data, θ-sweep curve (val), attribute breakdown and, for single
 streams, the size-stratified σ̂² table and σ̂² samples by outcome.
 
 ``<split>/fps`` (when the streams' inference times are given): frames per second of the whole
 method, ``1 / (Σ_m t_m + t_fusion)`` with t_m the seconds per frame of stream m's record inference
-over the split (decoding, letterbox, forward, post-processing; see ``uavfuse.study.inference``) and
+over the split (decoding, letterbox, forward, post-processing; see ``uavfuse.workflow.inference``) and
 t_fusion this job's fusion time per frame (encoding, fusion, DMS, gate signal and score).
 
 :func:`evaluate_records` (``uavfuse.evaluation.evaluate_records``, the stable public face) scores one split's

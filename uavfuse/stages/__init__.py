@@ -1,6 +1,6 @@
 """Training stages, one LightningModule each (DESIGN.md §3): baseline → gaussian → evidential per stream,
 then the gate on both streams' records. The driver that runs them as artifacts is
-:mod:`uavfuse.study.training`; shared optimisation pieces live in :mod:`uavfuse.stages.common`, the
+:mod:`uavfuse.workflow.training`; shared optimisation pieces live in :mod:`uavfuse.stages.common`, the
 stages' settings in :mod:`uavfuse.stages.configs`. Importing this package loads neither: the
 LightningModules are exported lazily, on first access, so the settings import without Lightning.
 """

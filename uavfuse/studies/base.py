@@ -1,0 +1,140 @@
+"""The shape every study shares: check → build → evaluate → report, and the machinery around the steps.
+
+A study (a :class:`Study` subclass) states its steps; :meth:`Study.run` runs them in order and owns
+what they share: the study's MLflow parent run around all of them (:func:`study_tracking`, FAILED on
+an error), worker processes with one progress line (:meth:`Study.in_workers`), the report folder
+written through a temporary folder so that it appears whole (:func:`uavfuse.staging.staged_dir`), the
+``kind=<name>`` MLflow run that holds it, and the closing summary line (:class:`StudyResult`).
+
+- :meth:`~Study.check`: the config and the dataset, before any work (a ``UavfuseError`` naming the key);
+- :meth:`~Study.build`: the artifacts the study needs (trained networks, records), content-addressed;
+- :meth:`~Study.evaluate`: the numbers, from what was built;
+- :meth:`~Study.report`: the report. A :class:`FolderStudy` writes its folder itself
+  (:meth:`~FolderStudy.write`: tables, figures and ``findings.md``), staged and logged as a
+  ``kind=<name>`` run; the main study rebuilds its report from its MLflow runs.
+
+Under a Hydra multirun (``-m``) a job stops after :meth:`~Study.evaluate`: the sweep reports once.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+from omegaconf import DictConfig, OmegaConf
+
+from uavfuse.console import ProgressLine, say
+from uavfuse.staging import staged_dir
+from uavfuse.workflow.datasets import check_dataset
+from uavfuse.workflow.mlflow_runs import Tracking, in_multirun, log_report_run, study_tracking
+from uavfuse.workflow.workers import run_in_workers
+
+PROGRESS_SECONDS = 20.0  # at most one progress line this often
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    """What a study reported: its title, the report folder (``findings.md``, ``tables/``, ``figures/``)
+    and the MLflow run that holds it."""
+
+    title: str
+    out: Path
+    run_id: str | None
+
+    def summary(self) -> str:
+        """The closing lines: the report's findings, its tables and figures, and its run."""
+        tables = sorted(p.stem for p in (self.out / "tables").glob("*.csv"))
+        figures = sorted(p.name for p in (self.out / "figures").glob("*.png"))
+        lines = [f"{self.title} report: {self.out / 'findings.md'}", f"  tables {', '.join(tables)}"]
+        lines += [f"  figures {', '.join(figures)}"] if figures else []
+        lines += [f"  MLflow run {self.run_id}"] if self.run_id else []
+        return "\n".join(lines)
+
+
+class Study(ABC):
+    """One study of ``cfg`` (module docs): ``name`` is its ``task`` and config group, ``title`` how the
+    console names it."""
+
+    name: ClassVar[str]
+    title: ClassVar[str]
+
+    def __init__(self, cfg: DictConfig) -> None:
+        self.cfg = cfg
+        self.tracking: Tracking | None = None  # the study's MLflow tracking while it runs
+
+    def check(self) -> None:
+        """What this study needs of the config and the data (default: a usable dataset)."""
+        check_dataset(self.cfg)
+
+    @abstractmethod
+    def build(self) -> Any:
+        """The artifacts the study evaluates."""
+
+    @abstractmethod
+    def evaluate(self, built: Any) -> Any:
+        """The study's numbers from ``built``."""
+
+    @abstractmethod
+    def report(self, evaluated: Any) -> Any:
+        """The report of ``evaluated``; what it returns has a ``summary()`` for the console."""
+
+    def run(self) -> Any:
+        """check → build → evaluate → report under the study's parent run (None: a sweep's job)."""
+        self.check()
+        with study_tracking(self.cfg) as tracking:
+            self.tracking = tracking
+            evaluated = self.evaluate(self.build())
+            return None if in_multirun() else self.report(evaluated)
+
+    def say(self, stage: str, text: str) -> None:
+        """One console line: ``[<title>] <stage>  <text>``."""
+        say(f"[{self.title}] {stage:11s} {text}")
+
+    def progress(self, stage: str, items: Sequence[T], unit: str) -> Iterator[T]:
+        """``items`` one by one, with one progress line for ``stage``."""
+        line = ProgressLine(self.title, stage, len(items), unit, min_seconds=PROGRESS_SECONDS)
+        line.start()
+        for done, item in enumerate(items, start=1):
+            yield item
+            line.update(done)
+        line.finish(len(items))
+
+    def in_workers(
+        self, stage: str, fn: Callable[..., Any], tasks: Sequence[tuple], workers: int, unit: str
+    ) -> list[Any]:
+        """``fn(*task)`` for every task in ``workers`` processes, with one progress line for ``stage``;
+        results in task order."""
+        line = ProgressLine(self.title, stage, len(tasks), unit, min_seconds=PROGRESS_SECONDS)
+        line.start()
+        results = run_in_workers(fn, tasks, max(1, workers), on_done=line.update)
+        line.finish(len(tasks))
+        return results
+
+
+class FolderStudy(Study):
+    """A study whose report is a folder it writes itself (:meth:`write`), staged so that it appears
+    whole, and logged as its own ``kind=<name>`` run under the study's parent."""
+
+    @property
+    def out(self) -> Path:
+        return Path(self.cfg[self.name].out)
+
+    @abstractmethod
+    def write(self, evaluated: Any, folder: Path) -> None:
+        """Tables, figures and ``findings.md`` of ``evaluated`` into ``folder`` (the staged report)."""
+
+    def params(self) -> dict[str, Any]:
+        """The report run's parameters: the study's config group, resolved."""
+        return {self.name: OmegaConf.to_container(self.cfg[self.name], resolve=True)}
+
+    def report(self, evaluated: Any) -> StudyResult:
+        """The report folder, written whole, and the ``kind=<name>`` run that holds it."""
+        with staged_dir(self.out) as folder:
+            self.write(evaluated, folder)
+        run_id = log_report_run(self.tracking, self.name, self.out, self.params())
+        self.say("report", str(self.out))
+        return StudyResult(self.title, self.out, run_id)

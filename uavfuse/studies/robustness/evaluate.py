@@ -1,0 +1,111 @@
+"""Metrics of every method on one condition's paired frames, with θ_cls calibrated on clean val.
+
+A *setting* is one (method, encoding, λ) of :func:`uavfuse.workflow.evaluations.expand_jobs` (λ varies for
+DBF and DBF-doc only). Its θ_cls is calibrated once per seed on the clean val split (the main job's
+rule, :func:`uavfuse.evaluation.scoring.calibrate_theta`) and applied unchanged under every corruption.
+Per condition and setting (:func:`condition_rows`) the metrics are those of the evaluation
+(:func:`uavfuse.evaluation.scoring.split_metrics`: ``acc``, ``ap50``, ``miou``, ``ece``, and u as a
+failure signal: ``auroc_cls``, the AUROC of u for a wrong presence decision, ``auroc_fail_u`` for a
+reported box with IoU < 0.5) plus
+
+- ``conflict_p99``: the 99th percentile of the inter-stream conflict C between the visible and the
+  infrared opinion under the setting's encoding, over the frames where both streams detect (NaN when
+  there are none), and ``conflict_max`` over all frames;
+- ``u_fused_median``: the median over all frames of the uncertainty the method decides with (the
+  fused u; a single stream's own u; DMS the selected stream's).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from uavfuse.evaluation.scoring import FAILURE_IOU, calibrate_theta, score_candidates, split_metrics
+from uavfuse.fusion.methods import FUSION_ORDER, GateFn, MethodOutput, apply_method
+from uavfuse.records.paired import PairedFrames
+from uavfuse.workflow.evaluations import expand_jobs
+
+METRICS = (
+    "acc",
+    "ap50",
+    "miou",
+    "ece",
+    "auroc_cls",
+    "auroc_fail_u",
+    "conflict_p99",
+    "conflict_max",
+    "u_fused_median",
+)
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One evaluated (method, encoding, λ)."""
+
+    method: str
+    encoding: str
+    lam: float
+
+
+def settings(methods: Sequence[str], encodings: Sequence[str], lambdas: Sequence[float]) -> list[Setting]:
+    """Every setting of these axes (λ for DBF / DBF-doc only; the others at λ = 1)."""
+    jobs = expand_jobs([0], methods, lambdas, encodings, ["auto"])
+    return [Setting(j.method, j.encoding, j.lam) for j in jobs]
+
+
+def method_output(paired: PairedFrames, setting: Setting, gates: Mapping[str, GateFn]) -> MethodOutput:
+    gate = gates.get(setting.encoding) if setting.method == "gated" else None
+    return apply_method(setting.method, paired, lam=setting.lam, encoding=setting.encoding, gate=gate)
+
+
+def calibrated_thetas(
+    val: PairedFrames, chosen: Sequence[Setting], gates: Mapping[str, GateFn], acc_variant: str
+) -> dict[Setting, float]:
+    """θ_cls of each setting: the best val Acc over the θ grid (ties: the largest θ)."""
+    out = {}
+    for setting in chosen:
+        decisions = method_output(val, setting, gates)
+        out[setting] = calibrate_theta(decisions, score_candidates(decisions, val), val, acc_variant)[0]
+    return out
+
+
+def both_detect(paired: PairedFrames) -> np.ndarray:
+    """bool [N]: the frames where the visible and the infrared stream both detect."""
+    return np.logical_and(*(paired.stream(m).detected for m in FUSION_ORDER))
+
+
+def decision_correct(out: MethodOutput, paired: PairedFrames, theta: float) -> np.ndarray:
+    """bool [N]: the frame's decision is right — a present target reported with IoU ≥ 0.5, or an
+    absent one not reported."""
+    scored = score_candidates(out, paired)
+    emitted = out.emitted(theta)
+    return np.where(scored.present, emitted & (scored.iou >= FAILURE_IOU), ~emitted)
+
+
+def condition_rows(
+    paired: PairedFrames,
+    thetas: Mapping[Setting, float],
+    gates: Mapping[str, GateFn],
+    acc_variant: str,
+    conflicts: Mapping[str, np.ndarray],
+) -> list[dict[str, object]]:
+    """One row per (setting, metric of :data:`METRICS`): ``method, encoding, lambda, metric, value``;
+    ``conflicts[encoding]`` is :func:`stream_conflict` of ``paired`` under each setting's encoding."""
+    both = both_detect(paired)
+    pair_metrics = {
+        encoding: {
+            "conflict_p99": float(np.percentile(c[both], 99)) if both.any() else float("nan"),
+            "conflict_max": float(c.max()),
+        }
+        for encoding, c in conflicts.items()
+    }
+    rows = []
+    for setting, theta in thetas.items():
+        out = method_output(paired, setting, gates)
+        metrics = split_metrics(out, score_candidates(out, paired), paired, theta, acc_variant)
+        metrics.update(pair_metrics[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
+        head = {"method": setting.method, "encoding": setting.encoding, "lambda": setting.lam}
+        rows += [{**head, "metric": name, "value": float(metrics[name])} for name in METRICS]
+    return rows

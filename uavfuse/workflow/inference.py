@@ -1,0 +1,129 @@
+"""Records as an artifact: a trained stream over one split → ``records.parquet`` (schema
+:mod:`uavfuse.records.schema`), built once per (config, weights) by
+:func:`uavfuse.records.inference.predict_split`.
+
+Frames: every ``data.frame_stride``-th paired frame of every sequence; on the train split, whose
+records only train the gate, every ``data.frame_stride × train.gate.record_stride``-th. Batches of
+``trainer.infer_batch_size`` on the device of ``trainer.accelerator``; confidence threshold
+``model.conf_thres``. The meta records the wall time of the whole split (``seconds``), which Table 7's
+FPS (val, test) reads.
+
+Under a corruption (``degradation``, :class:`uavfuse.degrade.Degradation`, evaluation only) the
+detector is shown the corrupted frames, and the key's config gains the degradation; one that does not
+touch this stream (another modality's, or severity 0) is the clean records' key, so nothing is
+computed twice.
+
+Artifact key: stage ``records``, config = the dataset's content fingerprint, modality, input size, frame
+stride, split and confidence threshold (and the degradation, if any); upstream = the weights artifact.
+The weights must come from a network with both heads (the evidential stage), since a record needs an
+opinion and a variance.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig
+
+from uavfuse.data.dataset import AntiUAVDataset
+from uavfuse.data.fingerprint import dataset_fingerprint
+from uavfuse.data.stream import clean_frames, resolve_img_size
+from uavfuse.degrade import Degradation
+from uavfuse.detector import resolve_device
+from uavfuse.errors import ConfigError
+from uavfuse.records.inference import predict_split
+from uavfuse.records.schema import RECORDS_FILE, write_records
+from uavfuse.workflow.artifacts import Artifact, ArtifactStore
+from uavfuse.workflow.networks import load_stage_model
+from uavfuse.workflow.training import Settings, parse_settings
+
+RECORDS_STAGE = "records"
+
+
+def records_stride(settings: Settings, split: str) -> int:
+    """Every how many paired frames of each sequence of ``split`` a record is made (module docs)."""
+    return settings.data.frame_stride * (settings.train.gate.record_stride if split == "train" else 1)
+
+
+def records_config(
+    settings: Settings,
+    modality: str,
+    split: str,
+    degradation: Degradation | None = None,
+    subsample: int = 1,
+) -> dict[str, Any]:
+    """What a records artifact depends on besides its weights (the artifact key's config): every
+    ``subsample``-th of the split's record frames, under ``degradation`` where it touches ``modality``."""
+    data = settings.data
+    config = {
+        "dataset": dataset_fingerprint(data.root),
+        "modality": modality,
+        "img_size": list(resolve_img_size(modality, data.img_size)),
+        "frame_stride": records_stride(settings, split) * subsample,
+        "split": split,
+        "conf_thres": settings.model.conf_thres,
+    }
+    if degradation is not None and degradation.touches(modality):
+        config["degradation"] = degradation.key()
+    return config
+
+
+def infer_stream(
+    cfg: DictConfig | Mapping[str, Any] | Settings,
+    modality: str,
+    split: str,
+    weights: Artifact,
+    store: ArtifactStore,
+    *,
+    degradation: Degradation | None = None,
+    subsample: int = 1,
+    progress: bool = True,
+) -> Artifact:
+    """Records of ``modality`` on ``split`` from the detector in ``weights`` (an evidential-stage artifact),
+    built once per (config, weights) and reused; ``degradation`` and ``subsample`` as in
+    :func:`records_config`, ``progress`` False prints no console lines. Payload ``records.parquet``; meta
+    ``result``: ``modality``, ``split``, ``frames``, ``weights_stage``, ``seconds``, ``frames_per_s``."""
+    settings = parse_settings(cfg)
+    config = records_config(settings, modality, split, degradation, subsample)
+    source = degradation.frames if "degradation" in config else clean_frames
+    model_cfg = weights.meta["result"].get("model", {})
+    if not (model_cfg.get("gaussian") and model_cfg.get("evidential")):
+        raise ConfigError(
+            f"{weights.path}: records need a detector with Gaussian and evidential heads "
+            f"(an evidential-stage artifact), got stage {weights.stage!r}"
+        )
+
+    seed = weights.meta["config"].get("seed")  # the stream's, for the console lines
+
+    def build(workdir: Path) -> dict[str, Any]:
+        started = time.perf_counter()
+        dataset = AntiUAVDataset(Path(settings.data.root).expanduser(), split)
+        records = predict_split(
+            load_stage_model(weights),
+            dataset,
+            modality,
+            img_size=tuple(config["img_size"]),
+            frame_stride=config["frame_stride"],
+            batch_size=settings.trainer.infer_batch_size,
+            conf_thres=config["conf_thres"],
+            device=resolve_device(settings.trainer.accelerator),
+            label=modality if seed is None else f"{modality} seed {seed}",
+            source=source,
+            progress=progress,
+        )
+        write_records(records, workdir / RECORDS_FILE)
+        seconds = time.perf_counter() - started
+        return {
+            "modality": modality,
+            "split": split,
+            "frames": len(records),
+            "weights_stage": weights.stage,
+            "seconds": seconds,
+            "frames_per_s": len(records) / seconds if seconds > 0 else None,
+        }
+
+    artifact, _ = store.get_or_build(RECORDS_STAGE, config, build, upstream={"weights": weights.key})
+    return artifact
