@@ -23,7 +23,7 @@ import torch
 
 from uavfuse.evaluation import evaluate_method
 from uavfuse.evidential import GateMLP, Opinion, fuse
-from uavfuse.fusion.methods import BELIEF_FUSION, METHODS, apply_method, stream_opinions
+from uavfuse.fusion.methods import BELIEF_FUSION, METHODS, Method, apply_method, stream_opinions
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import ATTRIBUTES, TC_TIERS, validate_records
 
@@ -103,7 +103,7 @@ def median_seconds(fn, repeats: int) -> float:
 
 def frame_by_frame_diff(paired: PairedFrames, method: str, lam: float) -> float:
     """max |records-level − per-frame fuse()| over belief and uncertainty on the first CHECK_FRAMES frames."""
-    out = apply_method(method, paired, lam=lam)
+    out = apply_method(Method(method, lam), paired)
     opinions = stream_opinions(paired, "vacuous")
     views = [opinions[m] for m in out.modalities]
     worst = 0.0
@@ -140,13 +140,14 @@ def main() -> None:
     for method in METHODS:
         row = {
             f"apply λ={lam:g}": median_seconds(
-                lambda method=method, lam=lam: apply_method(method, splits["val"], lam=lam, gate=gate),
+                lambda method=method, lam=lam: apply_method(Method(method, lam), splits["val"], gate=gate),
                 args.repeats,
             )
             for lam in LAMBDAS
         }
         row["evaluate val+test"] = median_seconds(
-            lambda method=method: evaluate_method(splits, method, theta="auto", gate=gate), args.repeats
+            lambda method=method: evaluate_method(splits, Method(method), theta="auto", gate=gate),
+            args.repeats,
         )
         rows[method] = row
         print(f"  {method}: done", flush=True)

@@ -17,7 +17,7 @@ from mlflow.tracking import MlflowClient
 from study_factory import run_cli as uavfuse
 
 from uavfuse.evaluation import Evaluation
-from uavfuse.fusion.methods import apply_method
+from uavfuse.fusion.methods import Method, apply_method
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.workflow.artifacts import ArtifactStore
@@ -350,7 +350,7 @@ def test_detect_on_a_test_sequence_decides_what_the_evaluation_decided(main_job,
     # on the frames the study recorded, detect's decisions are the evaluation's (the records ran in batches
     # of trainer.infer_batch_size, detect at batch 1: float32 kernels may differ in the last bits)
     paired = pair_records({m: t[t["sequence"] == sequence] for m, t in tables.items()})
-    decided = apply_method("dbf", paired)
+    decided = apply_method(Method("dbf"), paired)
     rows = {r["frame"]: r for r in map(json.loads, (out / "frames.jsonl").read_text().splitlines())}
     assert len(rows) == summary["frames"] >= paired.num_frames
     assert [rows[t]["emitted"] for t in paired.frame] == decided.emitted(summary["theta_cls"]).tolist()

@@ -1,6 +1,7 @@
 """uavfuse: uncertainty-aware RGB-thermal anti-UAV detection with evidential fusion.
 
-Subpackages point one way: ``evidential`` and ``metrics`` import nothing of ours; ``data`` imports
+Subpackages point one way: ``names`` (the modalities, splits and methods) imports nothing;
+``evidential`` and ``metrics`` import nothing of ours but ``names``; ``data`` imports
 nothing above it; ``detector`` imports ``evidential`` and ``data``'s letterbox geometry; ``stages``
 import ``detector`` and ``data``; ``records`` → ``fusion`` → ``evaluation`` → ``workflow`` (the
 machinery: artifacts, training, inference, evaluation jobs, MLflow runs, workers, sweeps, the trained

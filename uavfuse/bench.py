@@ -50,7 +50,6 @@ from torch import Tensor, nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from uavfuse.data.dataset import AntiUAVDataset, check_modality
-from uavfuse.data.layout import SHORT_NAMES
 from uavfuse.data.letterbox import letterbox
 from uavfuse.data.stream import normalise_images, resolve_img_size, to_image_tensor
 from uavfuse.detector import YOLOv5, count_parameters, flops, inference_copy, resolve_device, select_detection
@@ -67,6 +66,7 @@ from uavfuse.fusion.methods import (
     method_modalities,
     required_modalities,
 )
+from uavfuse.names import SHORT_NAMES
 
 STAGES = ("decode", "preprocess", "forward", "postprocess", "fusion")
 MODES = ("latency", "throughput")

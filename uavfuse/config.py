@@ -30,7 +30,6 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from uavfuse.data.layout import MODALITIES
 from uavfuse.data.stream_config import StreamDataConfig
 from uavfuse.data.synth.config import SynthConfig, as_synth_config, validate_config
 from uavfuse.data.synth.config import register_configs as register_synth_configs
@@ -40,6 +39,7 @@ from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import check_acc_variant, check_theta
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import METHODS
+from uavfuse.names import MODALITIES
 from uavfuse.stages.configs import (
     DetectorStageConfig,
     EvidentialConfig,

@@ -18,7 +18,7 @@ from uavfuse.evaluation.analyses import (
 from uavfuse.evaluation.job import evaluate_paired
 from uavfuse.evaluation.scoring import belief_calibration, score_candidates
 from uavfuse.evaluation.version import PACKAGE, code_version, source_files
-from uavfuse.fusion.methods import apply_method
+from uavfuse.fusion.methods import Method, apply_method
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import validate_records
 from uavfuse.workflow.mlflow_runs import (
@@ -48,7 +48,7 @@ def splits():
 
 
 def test_evaluate_method_calibrates_on_val_and_reports_every_split(splits):
-    ev = evaluate_method(splits, "dbf")
+    ev = evaluate_method(splits, Method("dbf"))
     # frame 3 is present but neither stream detects: one miss of three present frames
     expected_acc = (1 + 1 + 1 + 0) / 4 - 0.2 * (1 / 3) ** 0.3
     assert ev.metrics["test/acc"] == pytest.approx(expected_acc)
@@ -61,13 +61,13 @@ def test_evaluate_method_calibrates_on_val_and_reports_every_split(splits):
 
 
 def test_single_stream_evaluation_has_size_tables(splits):
-    ev = evaluate_method(splits, "ir", theta=0.5)
+    ev = evaluate_method(splits, Method("ir"), theta=0.5)
     assert "tables/sigma2_size_test" in ev.tables and "curves/sigma2_val" in ev.tables
     assert "curves/theta_sweep_val" not in ev.tables
     with pytest.raises(ConfigError, match="theta_cls"):
-        evaluate_method(splits, "ir", theta=1.5)
+        evaluate_method(splits, Method("ir"), theta=1.5)
     with pytest.raises(ConfigError, match="val"):
-        evaluate_method({"test": splits["test"]}, "ir")
+        evaluate_method({"test": splits["test"]}, Method("ir"))
 
 
 def test_evaluation_run_is_logged_and_identity_found(splits, tmp_path):
@@ -82,7 +82,7 @@ def test_evaluation_run_is_logged_and_identity_found(splits, tmp_path):
     run_id = log_evaluation(
         uri,
         exp,
-        evaluate_method(splits, "abf"),
+        evaluate_method(splits, Method("abf")),
         tags=tags,
         params={"eval": {"x": [1, 2]}},
         parent_run_id=parent,
@@ -175,7 +175,7 @@ def test_a_box_from_a_modality_that_marks_the_target_absent_scores_zero():
 
 
 def test_a_vacuous_frame_is_a_background_prediction_in_calibration():
-    out = apply_method("rgb", pair_records(_protocol_case()))
+    out = apply_method(Method("rgb"), pair_records(_protocol_case()))
     present = np.r_[np.ones(16, bool), np.zeros(4, bool)]
     c = belief_calibration(out, present)
     half = np.searchsorted(c.bin_edges, 0.5) - 1  # the (0.4, 0.5] bin holds the four vacuous frames
@@ -197,9 +197,9 @@ def test_evaluate_records_rejects_bad_input_clearly():
 
 
 def test_evaluate_records_is_what_the_job_computes(splits):
-    job = evaluate_method(splits, "dbf", theta=0.3, acc_variant="edtc")
+    job = evaluate_method(splits, Method("dbf"), theta=0.3, acc_variant="edtc")
     for split, paired in splits.items():
-        direct = evaluate_paired(paired, "dbf", theta_cls=0.3, acc_variant="edtc")
+        direct = evaluate_paired(paired, Method("dbf"), theta_cls=0.3, acc_variant="edtc")
         for name, value in direct.items():
             np.testing.assert_equal(job.metrics[f"{split}/{name}"], value)
 
@@ -246,7 +246,7 @@ def test_attribute_breakdown_has_an_all_row(splits):
     ir = make_records([(GT, (GT, 0.9, 0.0, 0.02, 0.9)), (GT, None)], "a").assign(**attributes, TC_tier="hard")
     ir = validate_records(ir, "hand-made")
     paired = pair_records({"infrared": ir})
-    out = apply_method("ir", paired)
+    out = apply_method(Method("ir"), paired)
     table = attribute_breakdown(out, score_candidates(out, paired), paired, 0.5)
     assert list(table.index) == ["ALL", "TC", "TC:hard"] and table.loc["ALL", "sequences"] == 1
     assert table.loc["ALL", "acc"] == pytest.approx(table.loc["TC", "acc"])
@@ -255,11 +255,11 @@ def test_attribute_breakdown_has_an_all_row(splits):
 def test_theta_is_calibrated_on_val_and_applied_unchanged_on_test():
     # val: Acc 1 for θ in 0.35..0.60 (largest tied: 0.60); test's own optimum would be 0.35..0.40
     val, test = theta_frames(0.62), theta_frames(0.42)
-    ev = evaluate_method({"val": val, "test": test}, "ir")
+    ev = evaluate_method({"val": val, "test": test}, Method("ir"))
     assert ev.metrics["val/theta_cls"] == ev.metrics["test/theta_cls"] == pytest.approx(0.60)
     assert ev.metrics["val/acc"] == pytest.approx(1.0)
     assert ev.metrics["test/acc"] == pytest.approx(0.5)  # the FP at u = 0.42 < 0.60 is emitted
-    on_test = evaluate_method({"val": test, "test": test}, "ir")  # calibrated where it is scored
+    on_test = evaluate_method({"val": test, "test": test}, Method("ir"))  # calibrated where it is scored
     assert on_test.metrics["test/theta_cls"] == pytest.approx(0.40) and on_test.metrics["test/acc"] == 1.0
     # the θ sweep on val: no frame emitted (miss, penalty 0.2), the TP only, then the TP and the FP
     curve = ev.tables["curves/theta_sweep_val"].set_index("theta")["acc"]
@@ -273,7 +273,7 @@ def test_fps_adds_the_streams_and_the_fusion(splits):
 
     def fps(method):
         clock = itertools.count(0.0, 0.004).__next__
-        return evaluate_method(splits, method, stream_seconds=seconds, clock=clock).metrics["val/fps"]
+        return evaluate_method(splits, Method(method), stream_seconds=seconds, clock=clock).metrics["val/fps"]
 
     assert fps("ir") == pytest.approx(1 / (0.01 + 0.001), rel=1e-12)  # IR only, plus the fusion
     assert fps("dbf") == pytest.approx(1 / (0.01 + 0.02 + 0.001), rel=1e-12)  # both streams

@@ -8,7 +8,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from uavfuse.evidential import FUSION_METHODS, Opinion, agreement, conflict, fuse
+from uavfuse.evidential import Opinion, agreement, conflict, fuse
+from uavfuse.names import BELIEF_FUSION
 
 F64 = torch.float64
 
@@ -158,7 +159,7 @@ def test_dbf_total_conflict_is_vacuous():
     assert_opinion(fuse("dbf_doc", [yes, no]), [0.0, 0.0], 1.0, atol=0)
 
 
-@pytest.mark.parametrize("method", FUSION_METHODS)
+@pytest.mark.parametrize("method", BELIEF_FUSION)
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_no_nan_values_or_gradients_at_edge_cases(method, dtype):
     b1 = [[1.0, 0.0], [0.7, 0.3], [0.5, 0.0], [0.0, 0.0], [1.0, 0.0], [0.6, 0.2]]
@@ -174,7 +175,7 @@ def test_no_nan_values_or_gradients_at_edge_cases(method, dtype):
         assert all(torch.isfinite(g).all() for g in grads)
 
 
-@pytest.mark.parametrize("method", FUSION_METHODS)
+@pytest.mark.parametrize("method", BELIEF_FUSION)
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
 def test_evidence_range_gives_finite_fusion_and_gradients(method, dtype):
     values = torch.tensor([0.0, 1e-6, 1.0, 1e3, 1e6, 1e9, 1e12], dtype=dtype)
@@ -189,7 +190,7 @@ def test_evidence_range_gives_finite_fusion_and_gradients(method, dtype):
     assert all(torch.isfinite(g).all() for g in grads)
 
 
-@pytest.mark.parametrize("method", FUSION_METHODS)
+@pytest.mark.parametrize("method", BELIEF_FUSION)
 def test_gradcheck_interior(method):
     gen = torch.Generator().manual_seed(0)
     e1 = (torch.rand(3, 2, generator=gen, dtype=F64) * 5 + 0.1).requires_grad_(True)
@@ -209,7 +210,7 @@ def test_batched_matches_elementwise_and_keeps_shape():
     e1, e2 = torch.rand(2, 3, 2, generator=gen) * 4, torch.rand(2, 3, 2, generator=gen) * 4
     e1[0, 0] = 0.0
     o1, o2 = Opinion.from_evidence(e1), Opinion.from_evidence(e2)
-    for method in FUSION_METHODS:
+    for method in BELIEF_FUSION:
         fused = fuse(method, [o1, o2], lam=0.5)
         assert fused.batch_shape == (2, 3) and fused.dtype == torch.float32
         for i in range(2):
@@ -267,7 +268,7 @@ def assert_valid(result):
 @settings(max_examples=60, deadline=None)
 @given(opinions(), opinions(), lams)
 def test_symmetry_and_validity(a, b, lam):
-    for method in FUSION_METHODS:
+    for method in BELIEF_FUSION:
         ab, ba = fuse(method, [a, b], lam=lam), fuse(method, [b, a], lam=lam)
         assert_same(ab, ba, atol=1e-14)
         assert_valid(ab)

@@ -10,7 +10,7 @@ from record_factory import GT, SHIFT, make_records, theta_frames
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import calibrate_theta, score_candidates, split_metrics
 from uavfuse.evidential import Opinion, fuse
-from uavfuse.fusion.methods import METHODS, apply_method
+from uavfuse.fusion.methods import METHODS, Method, apply_method
 from uavfuse.records.paired import pair_records
 
 
@@ -38,7 +38,7 @@ def paired():
 
 
 def test_dms_box_source_and_gt_of_the_chosen_modality(paired):
-    out = apply_method("abf", paired)
+    out = apply_method(Method("abf"), paired)
     # visible is index 0, infrared index 1 in the fusion order
     assert out.modalities == ("visible", "infrared")
     np.testing.assert_array_equal(out.source, [1, 0, 0, -1, 1])
@@ -50,7 +50,7 @@ def test_dms_box_source_and_gt_of_the_chosen_modality(paired):
 
 
 def test_vacuous_views(paired):
-    out = apply_method("abf", paired)
+    out = apply_method(Method("abf"), paired)
     # frame 2: IR vacuous -> ABF keeps RGB's direction with more uncertainty: b = b_rgb / (1 + u_rgb)
     np.testing.assert_allclose(out.belief[2], np.array([0.4, 0.2]) / 1.4)
     np.testing.assert_allclose(out.uncertainty[2], 2 * 0.4 / 1.4)
@@ -59,20 +59,20 @@ def test_vacuous_views(paired):
 
 
 def test_naive_and_gate_signal(paired):
-    out = apply_method("naive", paired)
+    out = apply_method(Method("naive"), paired)
     np.testing.assert_allclose(out.belief[0], [0.85, 0.05])
     np.testing.assert_allclose(out.gate_signal, 1 - out.belief[:, 0])
 
 
 def test_single_streams(paired):
-    ir = apply_method("ir", paired)
+    ir = apply_method(Method("ir"), paired)
     np.testing.assert_array_equal(ir.source, [0, 0, -1, -1, 0])
     np.testing.assert_allclose(ir.gate_signal, ir.uncertainty)
     np.testing.assert_allclose(ir.score[0], 0.9 + 0.1 / 2)
 
 
 def test_dms_uses_selected_stream_opinion_and_negative_sigma2(paired):
-    out = apply_method("dms", paired)
+    out = apply_method(Method("dms"), paired)
     np.testing.assert_allclose(out.belief[1], [0.7, 0.0])  # RGB chosen
     np.testing.assert_allclose(out.score[:3], [-0.02, -0.01, -0.03])
     assert out.uncertainty[3] == 1.0
@@ -80,26 +80,38 @@ def test_dms_uses_selected_stream_opinion_and_negative_sigma2(paired):
 
 def test_gated_needs_a_gate_and_uses_it(paired):
     with pytest.raises(ConfigError, match="gate"):
-        apply_method("gated", paired)
-    out = apply_method("gated", paired, gate=lambda b_rgb, b_ir: torch.full(b_rgb.shape[:-1], 0.25))
+        apply_method(Method("gated"), paired)
+    out = apply_method(Method("gated"), paired, gate=lambda b_rgb, b_ir: torch.full(b_rgb.shape[:-1], 0.25))
     np.testing.assert_allclose(out.belief[0], 0.25 * np.array([0.8, 0.1]) + 0.75 * np.array([0.9, 0.0]))
 
 
 def test_objectness_encoding_moves_belief(paired):
-    out = apply_method("ir", paired, encoding="objectness")
+    out = apply_method(Method("ir", encoding="objectness"), paired)
     np.testing.assert_allclose(out.belief[0], [0.81, 0.09])
     np.testing.assert_allclose(out.belief[2], [0.0, 0.0])
     with pytest.raises(ConfigError, match="encoding"):
-        apply_method("ir", paired, encoding="bogus")
+        apply_method(Method("ir", encoding="bogus"), paired)
 
 
 def test_unknown_method():
     with pytest.raises(ConfigError, match="unknown method"):
-        apply_method("vote", None)
+        apply_method(Method("vote"), None)
+
+
+def test_a_method_is_one_checked_frozen_value():
+    method = Method("dbf", 2, "objectness")
+    assert method == Method("dbf", 2.0, "objectness") and isinstance(method.lam, float)
+    assert {method: 0.4}[Method("dbf", 2.0, "objectness")] == 0.4  # keys θ_cls and results
+    assert Method("abf") == Method("abf", 1.0, "vacuous")
+    with pytest.raises(AttributeError):
+        method.lam = 3.0
+    for lam in (0, -1.0, float("inf"), float("nan"), True, "1"):
+        with pytest.raises(ConfigError, match="λ must be a finite number > 0"):
+            Method("dbf", lam)
 
 
 def test_metrics_on_hand_made_frames(paired):
-    out = apply_method("abf", paired)
+    out = apply_method(Method("abf"), paired)
     scored = score_candidates(out, paired)
     m = split_metrics(out, scored, paired, theta=0.95)
     # emitted: frames 0, 1, 2 (b_uav > b_bg, u < .95); frame 4: IR FP has b_uav .5 > .3 -> emitted, IoU 0
@@ -117,7 +129,7 @@ def test_metrics_on_hand_made_frames(paired):
 
 
 def test_theta_calibration_prefers_the_largest_tied_theta(paired):
-    out = apply_method("dbf", paired)
+    out = apply_method(Method("dbf"), paired)
     scored = score_candidates(out, paired)
     theta, curve = calibrate_theta(out, scored, paired, "antiuav")
     assert curve.shape == (19,)
@@ -126,7 +138,7 @@ def test_theta_calibration_prefers_the_largest_tied_theta(paired):
 
 def test_theta_calibration_finds_an_interior_optimum():
     paired = theta_frames(0.62)  # Acc 1 exactly for θ in 0.35..0.60, lower on either side
-    out = apply_method("ir", paired)
+    out = apply_method(Method("ir"), paired)
     theta, curve = calibrate_theta(out, score_candidates(out, paired), paired, "antiuav")
     assert theta == pytest.approx(0.60)
     np.testing.assert_allclose(curve, [0.3] * 6 + [1.0] * 6 + [0.5] * 7)
@@ -152,7 +164,7 @@ def test_fusing_records_equals_fuse_frame_by_frame(seed, method, lam):
         return rows
 
     paired = pair_records({"infrared": make_records(random_rows()), "visible": make_records(random_rows())})
-    out = apply_method(method, paired, lam=lam)
+    out = apply_method(Method(method, lam), paired)
     for t in range(paired.num_frames):
         views = [
             Opinion(torch.tensor(paired.stream(m).belief[t]), torch.tensor(paired.stream(m).uncertainty[t]))
@@ -166,6 +178,6 @@ def test_fusing_records_equals_fuse_frame_by_frame(seed, method, lam):
 def test_every_method_runs(paired):
     gate = lambda b_rgb, b_ir: torch.full(b_rgb.shape[:-1], 0.5)  # noqa: E731
     for method in METHODS:
-        out = apply_method(method, paired, gate=gate)
+        out = apply_method(Method(method), paired, gate=gate)
         m = split_metrics(out, score_candidates(out, paired), paired, theta=0.5)
         assert set(m) >= {"ap50", "map", "miou", "acc", "ause", "ece", "auroc_cls"}

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uavfuse.errors import DatasetError
-from uavfuse.fusion.methods import apply_method, stream_conflict
+from uavfuse.fusion.methods import Method, apply_method, stream_conflict
 from uavfuse.records.paired import pair_sequence_batch
 from uavfuse.streaming.annotate import (
     HEADER,
@@ -125,7 +125,7 @@ def test_a_frame_row_is_json_with_null_for_what_was_not_detected():
         for m in ("visible", "infrared")
     }
     paired = pair_sequence_batch("seq", columns)
-    out = apply_method("abf", paired)
+    out = apply_method(Method("abf"), paired)
     emitted = out.emitted(0.5)
     rows = frame_rows(BatchDecisions(None, paired, out, emitted, stream_conflict(paired, "vacuous"), None))
     assert json.loads(json.dumps(rows)) == rows

@@ -70,7 +70,9 @@ def test_a_folder_study_runs_its_steps_in_order_and_logs_its_report_under_the_pa
     assert (tmp_path / "report" / "tables" / "numbers.csv").read_text() == "n\n2\n4\n6\n"
     (report,) = _runs(cfg, "toy")
     (parent,) = _runs(cfg, "study")
-    assert report.data.tags["mlflow.parentRunId"] == parent.info.run_id and result.run_id == report.info.run_id
+    assert (
+        report.data.tags["mlflow.parentRunId"] == parent.info.run_id and result.run_id == report.info.run_id
+    )
     assert report.data.params["toy.knob"] == "3" and parent.info.status == "FINISHED"
     assert result.summary().splitlines()[:2] == [
         f"toy report: {tmp_path / 'report' / 'findings.md'}",

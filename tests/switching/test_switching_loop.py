@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from uavfuse.fusion.methods import StreamOutputs, decide
+from uavfuse.fusion.methods import Method, StreamOutputs, decide
 from uavfuse.switching.loop import DetectTrack, tracked_outputs
 from uavfuse.switching.switcher import DETECT, TRACK, Thresholds
 from uavfuse.tracker.runtime import TrackedBox
@@ -51,7 +51,7 @@ def test_detect_track_switches_reports_and_starts_the_right_trackers():
         "visible": ScriptedTracker([confident, lost]),
         "infrared": ScriptedTracker([tighter, lost, confident]),
     }
-    run = DetectTrack("dbf", THRESHOLDS, trackers)
+    run = DetectTrack(Method("dbf"), THRESHOLDS, trackers)
     both = {
         "visible": detection([1.0, 1.0, 4.0, 4.0], 0.9, 0.1, 0.2),
         "infrared": detection([3.0, 3.0, 2.0, 2.0], 0.9, 0.1, 0.3),
@@ -82,15 +82,15 @@ def test_the_fused_opinions_are_the_evaluations():
         "visible": detection([1.0, 1.0, 4.0, 4.0], 0.6, 0.3, 0.2),
         "infrared": detection([3.0, 3.0, 2.0, 2.0], 0.2, 0.7, 0.3),
     }
-    outcome = DetectTrack("dbf", THRESHOLDS, {m: ScriptedTracker([]) for m in dets}, lam=0.5).step(
+    outcome = DetectTrack(Method("dbf", 0.5), THRESHOLDS, {m: ScriptedTracker([]) for m in dets}).step(
         dets, {m: FRAME for m in dets}
     )
-    expected = decide("dbf", dets, lam=0.5)
+    expected = decide(Method("dbf", 0.5), dets)
     assert outcome.b_uav == float(expected.belief[0, 0]) and outcome.u == float(expected.uncertainty[0])
     assert tracked_outputs(None).sigma2.item() == math.inf and not tracked_outputs(None).detected.item()
-    single = DetectTrack("ir", THRESHOLDS, {"infrared": ScriptedTracker([])})
+    single = DetectTrack(Method("ir"), THRESHOLDS, {"infrared": ScriptedTracker([])})
     assert single.step({"infrared": NONE}, {"infrared": FRAME}).reported is False
     with pytest.raises(Exception, match="needs the streams"):
-        DetectTrack("dbf", THRESHOLDS, {"infrared": ScriptedTracker([])}).step(
+        DetectTrack(Method("dbf"), THRESHOLDS, {"infrared": ScriptedTracker([])}).step(
             {"infrared": NONE}, {"infrared": FRAME}
         )

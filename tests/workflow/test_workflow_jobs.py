@@ -39,7 +39,7 @@ def test_stream_builder_stays_while_its_parent_lives():
 
 def test_lambda_varies_only_for_the_dbf_methods():
     jobs = eval_jobs([0, 1], EvalConfig(methods=["ir", "dbf"], lambdas=[0.5, 2.0], default_lambda=1.0))
-    assert {(j.seed, j.method, j.lam) for j in jobs} == {(s, "ir", 1.0) for s in (0, 1)} | {
+    assert {(j.seed, j.method.name, j.method.lam) for j in jobs} == {(s, "ir", 1.0) for s in (0, 1)} | {
         (s, "dbf", lam) for s in (0, 1) for lam in (0.5, 2.0)
     }
 

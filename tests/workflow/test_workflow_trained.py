@@ -6,6 +6,7 @@ import math
 import pytest
 
 from uavfuse.errors import ConfigError
+from uavfuse.fusion.methods import Method
 from uavfuse.workflow.artifacts import ArtifactStore
 from uavfuse.workflow.trained import (
     MissingTrainedError,
@@ -47,14 +48,12 @@ def trained_study(root, version=0):
 def test_the_parts_open_as_one_seed(tmp_path):
     stages, records, gate = trained_study(tmp_path)
     inputs = {f"{s}/{m}": records[s][m].key for s in ("val", "test") for m in MODALITIES}
-    write_theta(tmp_path, "demo", 0, "dbf", 1.0, "vacuous", theta=0.35, inputs=inputs, run_id="r1")
+    write_theta(tmp_path, "demo", 0, Method("dbf", 1.0, "vacuous"), theta=0.35, inputs=inputs, run_id="r1")
     write_theta(
         tmp_path,
         "demo",
         0,
-        "gated",
-        1.0,
-        "vacuous",
+        Method("gated", 1.0, "vacuous"),
         theta=0.6,
         inputs={**inputs, "gate": gate.key},
         run_id="r2",
@@ -65,10 +64,8 @@ def test_the_parts_open_as_one_seed(tmp_path):
     assert list(seed.stages("infrared")) == ["baseline", "gaussian", "evidential"]
     assert seed.records("val", "infrared") == records["val"]["infrared"]
     assert seed.gate("vacuous") == gate and seed.trained("visible")["precision"] == "32-true"
-    assert seed.theta("dbf", 1, "vacuous") == (0.35, "r1") and seed.theta("gated", 1.0, "vacuous") == (
-        0.6,
-        "r2",
-    )
+    assert seed.theta(Method("dbf", 1, "vacuous")) == (0.35, "r1")
+    assert seed.theta(Method("gated", 1.0, "vacuous")) == (0.6, "r2")
     opened = seed.seed_artifacts(["vacuous"])
     assert opened.records == records and opened.gates == {"vacuous": gate}
     assert opened.seconds_per_frame("test") == {"infrared": 0.5, "visible": 0.5}
@@ -85,16 +82,16 @@ def test_a_study_never_trained_names_the_study_the_seed_and_the_command(tmp_path
 def test_what_was_calibrated_or_trained_on_other_records_is_missing(tmp_path):
     _, records, _ = trained_study(tmp_path)
     inputs = {f"{s}/{m}": records[s][m].key for s in ("val", "test") for m in MODALITIES}
-    write_theta(tmp_path, "demo", 0, "abf", 1.0, "vacuous", theta=0.4, inputs=inputs, run_id="r1")
-    assert TrainedSeed.open(tmp_path, "demo", 0).theta("abf", 1.0, "vacuous") == (0.4, "r1")
+    write_theta(tmp_path, "demo", 0, Method("abf", 1.0, "vacuous"), theta=0.4, inputs=inputs, run_id="r1")
+    assert TrainedSeed.open(tmp_path, "demo", 0).theta(Method("abf", 1.0, "vacuous")) == (0.4, "r1")
     trained_study(tmp_path, version=1)  # retrained: new records, a new gate; the θ part is stale
     seed = TrainedSeed.open(tmp_path, "demo", 0)
     with pytest.raises(
         MissingTrainedError, match=r"θ_cls calibrated on val for method abf, λ 1, encoding vacuous"
     ):
-        seed.theta("abf", 1.0, "vacuous")
+        seed.theta(Method("abf", 1.0, "vacuous"))
     with pytest.raises(MissingTrainedError, match="method dbf"):
-        seed.theta("dbf", 1.0, "vacuous")
+        seed.theta(Method("dbf", 1.0, "vacuous"))
     with pytest.raises(MissingTrainedError, match="a gate for encoding objectness"):
         seed.gate("objectness")
     write_gate(tmp_path, "demo", 0, "objectness", seed.gate("vacuous"), records["train"])  # the old records

@@ -27,19 +27,11 @@ from uavfuse.data.dataset import (
     Track,
 )
 from uavfuse.data.labels import read_labels
-from uavfuse.data.layout import (
-    ATT_DIR,
-    ATTRIBUTES_CSV,
-    MODALITIES,
-    SPLITS,
-    frame_filename,
-    frames_dir,
-    label_path,
-    video_path,
-)
+from uavfuse.data.layout import ATT_DIR, ATTRIBUTES_CSV, frame_filename, frames_dir, label_path, video_path
 from uavfuse.data.video import StreamInfo, iter_frames, probe_stream
 from uavfuse.errors import DatasetError
 from uavfuse.lazy import lazy_exports
+from uavfuse.names import MODALITIES, SPLITS
 
 _LAZY = {
     "FrameCache": "uavfuse.data.frame_cache",

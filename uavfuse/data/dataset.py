@@ -38,9 +38,10 @@ import numpy as np
 
 from uavfuse.data.attributes import AttributeSource
 from uavfuse.data.labels import read_labels
-from uavfuse.data.layout import MODALITIES, SPLITS, label_path
+from uavfuse.data.layout import label_path
 from uavfuse.data.video import StreamInfo, iter_frames, probe_stream
 from uavfuse.errors import DatasetError
+from uavfuse.names import MODALITIES, SPLITS
 
 PAIR_MISMATCH_WARN_FRACTION = 0.05
 

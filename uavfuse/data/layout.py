@@ -16,10 +16,6 @@ file ``frame_filename(t)`` = ``f"{t + 1:06d}.jpg"`` in the extracted-frames vari
 
 from pathlib import Path
 
-SPLITS = ("train", "val", "test")
-MODALITIES = ("infrared", "visible")
-SHORT_NAMES = {"infrared": "IR", "visible": "RGB"}  # how tables, logs and frames name the modalities
-
 VIDEO_EXT = ".mp4"
 LABEL_EXT = ".json"
 FRAME_EXT = ".jpg"

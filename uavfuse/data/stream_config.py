@@ -15,9 +15,9 @@ from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from uavfuse.data.augment import AugmentParams
-from uavfuse.data.layout import MODALITIES
 from uavfuse.data.stream import resolve_img_size
 from uavfuse.errors import ConfigError
+from uavfuse.names import MODALITIES
 
 
 @dataclass(kw_only=True)

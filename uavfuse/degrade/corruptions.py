@@ -48,8 +48,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from uavfuse.data.layout import MODALITIES
 from uavfuse.errors import ConfigError
+from uavfuse.names import MODALITIES
 
 __all__ = ["CORRUPTIONS", "SEVERITIES", "Corruption", "corrupt"]
 

@@ -21,8 +21,8 @@ import zlib
 
 import numpy as np
 
-from uavfuse.data.layout import MODALITIES
 from uavfuse.errors import ConfigError
+from uavfuse.names import MODALITIES
 
 __all__ = ["LOST", "TEMPORAL", "frame_maps", "touched_streams"]
 

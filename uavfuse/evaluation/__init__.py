@@ -13,7 +13,6 @@ without loading pandas.
 from uavfuse.lazy import lazy_exports
 
 _LAZY = {
-    "SPLITS": "uavfuse.evaluation.job",
     "THETA_GRID": "uavfuse.evaluation.scoring",
     "Evaluation": "uavfuse.evaluation.job",
     "evaluate_method": "uavfuse.evaluation.job",
@@ -23,4 +22,4 @@ _LAZY = {
 __getattr__ = lazy_exports(__name__, _LAZY)
 
 
-__all__ = ["SPLITS", "THETA_GRID", "Evaluation", "evaluate_method", "evaluate_records"]
+__all__ = ["THETA_GRID", "Evaluation", "evaluate_method", "evaluate_records"]

@@ -39,12 +39,12 @@ from uavfuse.evaluation.scoring import (
     score_candidates,
     split_metrics,
 )
-from uavfuse.fusion.methods import STREAM_METHODS, GateFn, MethodOutput, apply_method
+from uavfuse.fusion.methods import GateFn, Method, MethodOutput, apply_method
 from uavfuse.metrics import sparsification
+from uavfuse.names import STREAM_METHODS
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import validate_records
 
-SPLITS = ("val", "test")
 CALIBRATION_SPLIT = "val"
 
 
@@ -85,10 +85,8 @@ def _fps(out: MethodOutput, fusion_seconds: float, stream_seconds: Mapping[str, 
 
 def evaluate_method(
     splits: Mapping[str, PairedFrames],
-    method: str,
+    method: Method,
     *,
-    lam: float = 1.0,
-    encoding: str = "vacuous",
     theta: str | float = "auto",
     gate: GateFn | None = None,
     acc_variant: str = "antiuav",
@@ -106,7 +104,7 @@ def evaluate_method(
     outputs, fusion_seconds = {}, {}
     for split, paired in splits.items():
         started = clock()
-        outputs[split] = apply_method(method, paired, lam=lam, encoding=encoding, gate=gate)
+        outputs[split] = apply_method(method, paired, gate=gate)
         fusion_seconds[split] = clock() - started
     scored = {s: score_candidates(outputs[s], splits[s]) for s in splits}
     if theta_value is None:
@@ -116,7 +114,7 @@ def evaluate_method(
     for split, paired in splits.items():
         out, sc = outputs[split], scored[split]
         metrics = split_metrics(out, sc, paired, theta_value, acc_variant)
-        metrics.update(conflict_taxonomy(paired, encoding))
+        metrics.update(conflict_taxonomy(paired, method.encoding))
         if stream_seconds is not None and split in stream_seconds:
             metrics["fps"] = _fps(out, fusion_seconds[split], stream_seconds[split])
         result.metrics.update({f"{split}/{k}": v for k, v in metrics.items()})
@@ -127,8 +125,8 @@ def evaluate_method(
             result.has_attributes = False
         else:
             result.tables[f"tables/attributes_{split}"] = attributes
-        if method in STREAM_METHODS:
-            modality = STREAM_METHODS[method]
+        if method.name in STREAM_METHODS:
+            modality = STREAM_METHODS[method.name]
             result.tables[f"tables/sigma2_size_{split}"] = size_stratified_sigma2(paired, modality)
             samples = sigma2_by_outcome(paired, modality)
             result.tables[f"curves/sigma2_{split}"] = pd.concat(
@@ -139,10 +137,8 @@ def evaluate_method(
 
 def evaluate_paired(
     paired: PairedFrames,
-    method: str,
+    method: Method,
     *,
-    lam: float = 1.0,
-    encoding: str = "vacuous",
     theta_cls: float,
     acc_variant: str = "antiuav",
     gate: GateFn | None = None,
@@ -153,7 +149,7 @@ def evaluate_paired(
     if theta is None:
         raise ConfigError("theta_cls must be a number in (0, 1] here; calibration needs the val split")
     check_acc_variant(acc_variant)
-    out = apply_method(method, paired, lam=lam, encoding=encoding, gate=gate)
+    out = apply_method(method, paired, gate=gate)
     return split_metrics(out, score_candidates(out, paired), paired, theta, acc_variant)
 
 
@@ -180,9 +176,7 @@ def evaluate_records(
     checked = {m: validate_records(frame, f"records[{m!r}]") for m, frame in records.items()}
     return evaluate_paired(
         pair_records(checked),
-        method,
-        lam=lam,
-        encoding=encoding,
+        Method(method, lam, encoding),
         theta_cls=theta_cls,
         acc_variant=acc_variant,
         gate=gate,

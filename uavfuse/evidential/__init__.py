@@ -5,7 +5,7 @@ Invalid input raises ``ValueError`` with a message naming the value and what is 
 """
 
 from uavfuse.evidential.encoding import ENCODINGS, encode_opinion, objectness_encoding
-from uavfuse.evidential.fusion import FUSION_METHODS, agreement, conflict, fuse
+from uavfuse.evidential.fusion import agreement, conflict, fuse
 from uavfuse.evidential.gate import GateMLP, gated_fusion
 from uavfuse.evidential.losses import EDL_FORMS, dirichlet_kl_to_uniform, edl_loss, gaussian_nll
 from uavfuse.evidential.opinion import Opinion, mass_tolerance
@@ -14,7 +14,6 @@ from uavfuse.evidential.schedule import kl_annealing_weight
 __all__ = [
     "EDL_FORMS",
     "ENCODINGS",
-    "FUSION_METHODS",
     "GateMLP",
     "Opinion",
     "agreement",

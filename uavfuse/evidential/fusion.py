@@ -33,12 +33,11 @@ import torch
 from torch import Tensor
 
 from uavfuse.evidential.opinion import Opinion
-
-FUSION_METHODS = ("naive", "abf", "dbf", "dbf_doc")
+from uavfuse.names import BELIEF_FUSION
 
 
 def fuse(method: str, opinions: Sequence[Opinion], *, lam: float = 1.0) -> Opinion:
-    """Fuse per-view opinions with ``method`` in :data:`FUSION_METHODS`.
+    """Fuse per-view opinions with ``method`` in :data:`BELIEF_FUSION`.
 
     ``naive``: mean of beliefs and of uncertainties, any N >= 1. ``abf``: Jøsang averaging, any
     N >= 1. ``dbf``: the study's conflict-discounted ABF, exactly two views. ``dbf_doc``: DBF as its
@@ -46,7 +45,7 @@ def fuse(method: str, opinions: Sequence[Opinion], *, lam: float = 1.0) -> Opini
     the discount sharpness λ of ``dbf`` and ``dbf_doc``; the other methods ignore it.
     """
     if method not in _OPERATORS:
-        raise ValueError(f"unknown fusion method {method!r}; expected one of {FUSION_METHODS}")
+        raise ValueError(f"unknown fusion method {method!r}; expected one of {BELIEF_FUSION}")
     views = _check_views(opinions)
     lam = _check_lam(lam)
     if method == "dbf" and len(views) != 2:

@@ -1,5 +1,7 @@
 """Every method of the study on a batch of frames (DESIGN.md §3): one torch implementation, vectorised.
 
+A decision rule is one frozen value, :class:`Method` (the method's name, its λ and the opinion
+encoding), that the evaluation, ``uavfuse detect``, the bench and the studies pass around.
 :func:`decide` turns the streams' per-frame outputs (:class:`StreamOutputs`, tensors over N frames,
 from records or from live detections) into one :class:`Decisions`: a fused opinion, the signal the
 uncertainty gate compares with θ_cls, the ranking score for AP, and the box chosen by dynamic modality
@@ -22,6 +24,8 @@ gate (:meth:`Decisions.emitted`): a box exists, b(uav) > b(bg) and the gate sign
 from __future__ import annotations
 
 import functools
+import math
+import numbers
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -31,13 +35,10 @@ import torch
 from torch import Tensor
 
 from uavfuse.errors import ConfigError
-from uavfuse.evidential import Opinion, conflict, encode_opinion, fuse, gated_fusion
+from uavfuse.evidential import ENCODINGS, Opinion, conflict, encode_opinion, fuse, gated_fusion
+from uavfuse.names import BELIEF_FUSION, FUSION_ORDER, METHODS, STREAM_METHODS
 from uavfuse.records.paired import PairedFrames, StreamFrames
 
-STREAM_METHODS = {"ir": "infrared", "rgb": "visible"}
-BELIEF_FUSION = ("naive", "abf", "dbf", "dbf_doc")
-METHODS = ("ir", "rgb", *BELIEF_FUSION, "gated", "dms")
-FUSION_ORDER = ("visible", "infrared")
 UNCERTAINTY_GATED = ("ir", "rgb", "abf", "dbf", "dbf_doc", "dms")
 LAMBDA_METHODS = ("dbf", "dbf_doc")  # the methods whose fusion takes λ (the conflict discount)
 
@@ -123,6 +124,29 @@ def check_method(method: str) -> str:
     return method
 
 
+@dataclass(frozen=True)
+class Method:
+    """A decision rule: ``name`` (one of :data:`METHODS`), ``lam`` (λ > 0, the conflict discount of the
+    DBF methods; the others ignore it) and ``encoding`` (one of ``ENCODINGS``: how a stream's detection
+    becomes its frame opinion). Hashable, so it keys θ_cls and results; ConfigError for a bad field."""
+
+    name: str
+    lam: float = 1.0
+    encoding: str = "vacuous"
+
+    def __post_init__(self) -> None:
+        check_method(self.name)
+        if self.encoding not in ENCODINGS:
+            raise ConfigError(f"unknown encoding {self.encoding!r}; expected one of {ENCODINGS}")
+        if (
+            isinstance(self.lam, bool)
+            or not isinstance(self.lam, numbers.Real)
+            or not 0 < self.lam < math.inf
+        ):
+            raise ConfigError(f"method {self.name}: λ must be a finite number > 0, got {self.lam!r}")
+        object.__setattr__(self, "lam", float(self.lam))
+
+
 def gate_inputs(paired: PairedFrames, encoding: str) -> tuple[Tensor, Tensor, Tensor]:
     """What the ``gated`` method's gate reads and learns from on paired frames: b_rgb [N, 2] and b_ir
     [N, 2] (float32, under ``encoding``) and presence [N] (float32: present in either modality)."""
@@ -190,21 +214,15 @@ def ranking_score(method: str, opinion: Opinion, sigma2: Tensor) -> Tensor:
     return -sigma2 if method == "dms" else opinion.projected()[..., 0]
 
 
-def decide(
-    method: str,
-    streams: Mapping[str, StreamOutputs],
-    *,
-    lam: float = 1.0,
-    encoding: str = "vacuous",
-    gate: GateFn | None = None,
-) -> Decisions:
-    """``method`` (one of :data:`METHODS`) on every frame of ``streams`` ({modality: outputs}); ``gate``
-    is required for ``gated``. ConfigError for an unknown method or a missing stream."""
-    modalities = method_modalities(method, tuple(streams))
-    needed = required_modalities(method, tuple(streams))
+def decide(method: Method, streams: Mapping[str, StreamOutputs], *, gate: GateFn | None = None) -> Decisions:
+    """``method`` on every frame of ``streams`` ({modality: outputs}); ``gate`` is required for
+    ``gated``. ConfigError for a missing stream."""
+    name = method.name
+    modalities = method_modalities(name, tuple(streams))
+    needed = required_modalities(name, tuple(streams))
     if any(m not in streams for m in needed):
-        raise ConfigError(f"method {method!r} needs the streams {list(needed)}; got {sorted(streams)}")
-    opinions = {m: stream_opinion(streams[m], encoding) for m in needed}
+        raise ConfigError(f"method {name!r} needs the streams {list(needed)}; got {sorted(streams)}")
+    opinions = {m: stream_opinion(streams[m], method.encoding) for m in needed}
     detected = torch.stack([streams[m].detected for m in modalities], dim=1)  # [N, M]
     sigma2 = torch.stack([streams[m].sigma2 for m in modalities], dim=1)
     any_detected = detected.any(dim=1)
@@ -215,13 +233,13 @@ def decide(
     box = torch.stack([streams[m].box for m in modalities], dim=1)[rows, pick]
     box = torch.where(any_detected[:, None], box, torch.nan)
     chosen_sigma2 = torch.where(any_detected, sigma2[rows, pick], torch.inf)
-    fused = fused_opinion(method, opinions, modalities, source, lam=lam, gate=gate)
+    fused = fused_opinion(name, opinions, modalities, source, lam=method.lam, gate=gate)
     return Decisions(
         modalities=modalities,
         belief=fused.belief,
         uncertainty=fused.uncertainty,
-        gate_signal=gate_signal(method, fused),
-        score=ranking_score(method, fused, chosen_sigma2),
+        gate_signal=gate_signal(name, fused),
+        score=ranking_score(name, fused, chosen_sigma2),
         source=source,
         box=box,
         sigma2=chosen_sigma2,
@@ -265,17 +283,9 @@ class MethodOutput:
         return decisions.emitted(theta).numpy()
 
 
-def apply_method(
-    method: str,
-    paired: PairedFrames,
-    *,
-    lam: float = 1.0,
-    encoding: str = "vacuous",
-    gate: GateFn | None = None,
-) -> MethodOutput:
+def apply_method(method: Method, paired: PairedFrames, *, gate: GateFn | None = None) -> MethodOutput:
     """:func:`decide` on all paired frames; ``gate`` is required for ``gated``."""
-    check_method(method)
     streams = {m: StreamOutputs.of(s) for m, s in paired.streams.items()}
-    d = decide(method, streams, lam=lam, encoding=encoding, gate=gate)
+    d = decide(method, streams, gate=gate)
     arrays = {name: getattr(d, name).numpy() for name in Decisions._fields if name != "modalities"}
-    return MethodOutput(method=method, modalities=d.modalities, **arrays)
+    return MethodOutput(method=method.name, modalities=d.modalities, **arrays)

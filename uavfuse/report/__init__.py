@@ -24,11 +24,10 @@ The MLflow schema read here (the contract with the evaluation side):
 """
 
 from .build import ReportResult, build_report
-from .collect import CELL, METHODS, Selection, StudyRuns, collect_runs, missing_runs, select_runs
+from .collect import CELL, Selection, StudyRuns, collect_runs, missing_runs, select_runs
 
 __all__ = [
     "CELL",
-    "METHODS",
     "ReportResult",
     "Selection",
     "StudyRuns",

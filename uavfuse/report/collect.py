@@ -36,11 +36,10 @@ from mlflow.exceptions import MlflowException
 from mlflow.tracking import MlflowClient
 
 from uavfuse.errors import ConfigError, DatasetError
+from uavfuse.names import EVAL_SPLITS, REPORT_ORDER
 
 CELL = ("seed", "fusion", "lambda", "theta_cls", "encoding")
 RUN_COLUMNS = ("identity", "acc_variant", "code_version", "dataset", "git_sha")
-SPLITS = ("val", "test")
-METHODS = ("ir", "rgb", "abf", "dbf", "dbf_doc", "naive", "gated", "dms")
 DEFAULT_LAMBDA = 1.0
 DEFAULT_ENCODING = "vacuous"
 DEFAULT_THETA = "auto"
@@ -228,7 +227,7 @@ def _superseded(evals: pd.DataFrame) -> pd.DataFrame:
 
 def _tidy_metrics(runs: pd.DataFrame, evals: pd.DataFrame) -> pd.DataFrame:
     counted = evals.loc[evals["counted"], ["run_id", *CELL]]
-    columns = [c for c in runs.columns if c.startswith("metrics.") and c[8:].split("/", 1)[0] in SPLITS]
+    columns = [c for c in runs.columns if c.startswith("metrics.") and c[8:].split("/", 1)[0] in EVAL_SPLITS]
     wide = runs.loc[runs["run_id"].isin(counted["run_id"]), ["run_id", *columns]]
     long = wide.melt(id_vars="run_id", var_name="name", value_name="value").dropna(subset=["value"])
     parts = long["name"].astype(str).str.extract(r"^metrics\.([^/]+)/(.+)$")
@@ -332,7 +331,7 @@ def select_runs(
         method: _choose(group["lambda"].tolist(), canonical("lambda", lam), f"lambda of {method}")
         for method, group in counted.groupby("fusion", sort=False)
     }
-    rank = {m: i for i, m in enumerate(METHODS)}
+    rank = {m: i for i, m in enumerate(REPORT_ORDER)}
     lambdas = dict(sorted(lambdas.items(), key=lambda kv: (rank.get(kv[0], len(rank)), kv[0])))
     keep = counted["lambda"] == counted["fusion"].map(lambdas)
     return Selection(counted[keep], enc, theta, lambdas)

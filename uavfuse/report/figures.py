@@ -28,13 +28,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from uavfuse.metrics import auroc, overlap_coefficient
+from uavfuse.names import REPORT_ORDER
 
-from .collect import METHODS
 from .layout import DISPLAY
 
 GRID_POINTS = 101
 SIGMA2_BINS = 40
-COLOURS = dict(zip(METHODS, [f"C{i}" for i in range(len(METHODS))], strict=True))
+COLOURS = dict(zip(REPORT_ORDER, [f"C{i}" for i in range(len(REPORT_ORDER))], strict=True))
 
 
 class NoData(ValueError):

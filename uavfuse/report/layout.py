@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
-from .collect import METHODS
+from uavfuse.names import REPORT_ORDER
 
 DISPLAY = {
     "ir": "IR",
@@ -135,4 +135,4 @@ def bold_best(cells: Sequence[Stat], higher: bool | None) -> list[Stat]:
 def ordered_methods(present: Sequence[str]) -> list[str]:
     """``present`` methods in the study's order (unknown ones after, sorted)."""
     have = set(present)
-    return [m for m in METHODS if m in have] + sorted(have - set(METHODS))
+    return [m for m in REPORT_ORDER if m in have] + sorted(have - set(REPORT_ORDER))

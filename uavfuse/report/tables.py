@@ -22,7 +22,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
-from .collect import METHODS, SPLITS
+from uavfuse.names import EVAL_SPLITS, REPORT_ORDER
+
 from .layout import (
     DISPLAY,
     Block,
@@ -109,7 +110,7 @@ def _split_method_table(
     found = _lookup(agg, ["split", "fusion", "metric"])
     dagger = dagger or {}
     blocks = []
-    for split in [s for s in SPLITS if s in set(agg["split"])]:
+    for split in [s for s in EVAL_SPLITS if s in set(agg["split"])]:
         rows_methods = ordered_methods(agg.loc[agg["split"] == split, "fusion"].unique())
         columns = []
         for spec in specs:
@@ -209,7 +210,7 @@ def encoding_table(metrics: pd.DataFrame, acc_variant: str) -> Table:
     found = _lookup(agg, ["split", "fusion", "encoding", "metric"])
     encodings = sorted(agg["encoding"].unique(), key=lambda e: (e != "vacuous", e))
     blocks = []
-    for split in [s for s in SPLITS if s in set(agg["split"])]:
+    for split in [s for s in EVAL_SPLITS if s in set(agg["split"])]:
         rows = []
         for i, m in enumerate(ordered_methods(agg.loc[agg["split"] == split, "fusion"].unique())):
             for j, enc in enumerate(encodings):
@@ -266,7 +267,7 @@ def presence_table(metrics: pd.DataFrame) -> Table:
         f"{PROTOCOL_CAPTION} ECE: top-label, the predicted class is uav iff b(uav) > b(bg) (a vacuous "
         "frame predicts background). Bold = best per column within each split.",
         specs=PRESENCE_METRICS,
-        methods=[m for m in METHODS if m != "dms"],
+        methods=[m for m in REPORT_ORDER if m != "dms"],
         groups=group,
     )
 
@@ -375,7 +376,7 @@ def failure_table(metrics: pd.DataFrame) -> Table:
         return unavailable(key, title, "no failure-detection AUROC logged")
     agg = aggregate(wanted, ["split", "fusion", "metric"])
     found = _lookup(agg, ["split", "fusion", "metric"])
-    splits = [s for s in SPLITS if s in set(agg["split"])]
+    splits = [s for s in EVAL_SPLITS if s in set(agg["split"])]
     methods = ordered_methods(agg["fusion"].unique())
     blocks = []
     for part in ([m for m in methods if m in ("ir", "rgb")], [m for m in methods if m not in ("ir", "rgb")]):
@@ -487,7 +488,7 @@ def efficiency_table(bench: pd.DataFrame | None, tags: dict[str, str], metrics: 
             _name(m),
             _num(get(m, "params") / 1e6, ".2f"),
             _num(get(m, "gflops"), ".2f"),
-            *(_stat(found, (split, m), digits=1) for split in SPLITS),
+            *(_stat(found, (split, m), digits=1) for split in EVAL_SPLITS),
             _num(get(m, "fps_latency"), ".1f"),
             _num(get(m, "fps_throughput"), ".1f"),
         )
@@ -497,7 +498,7 @@ def efficiency_table(bench: pd.DataFrame | None, tags: dict[str, str], metrics: 
         Column("Model", "Model", "l"),
         Column("Params (M)", "Params (M)", "r"),
         Column(f"GFLOPs @ {hw}", f"GFLOPs @ {hw}", "r"),
-        *(Column(f"FPS ({s})", f"FPS ({s})", "c") for s in SPLITS),
+        *(Column(f"FPS ({s})", f"FPS ({s})", "c") for s in EVAL_SPLITS),
         Column("FPS (batch 1)", "FPS (batch 1)", "r"),
         Column("FPS (throughput)", "FPS (throughput)", "r"),
     )

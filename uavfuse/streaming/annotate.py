@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from uavfuse.data.layout import SHORT_NAMES
+from uavfuse.names import SHORT_NAMES
 
 VIEW_HEIGHT = 360
 HEADER = 30

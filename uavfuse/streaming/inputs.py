@@ -18,9 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from uavfuse.data.dataset import PairingWarning, check_modality, read_track
-from uavfuse.data.layout import MODALITIES, frames_dir, label_path, video_path
+from uavfuse.data.layout import frames_dir, label_path, video_path
 from uavfuse.data.video import StreamInfo, probe_mp4, probe_stream
 from uavfuse.errors import ConfigError, DatasetError
+from uavfuse.names import MODALITIES
 
 
 @dataclass(frozen=True)

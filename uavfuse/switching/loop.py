@@ -29,6 +29,7 @@ import torch
 from uavfuse.fusion.methods import (
     Decisions,
     GateFn,
+    Method,
     MethodOutput,
     StreamOutputs,
     decide,
@@ -109,22 +110,20 @@ class DetectTrack:
 
     def __init__(
         self,
-        method: str,
+        method: Method,
         thresholds: Thresholds,
         trackers: Mapping[str, Tracker],
         *,
-        lam: float = 1.0,
-        encoding: str = "vacuous",
         gate: GateFn | None = None,
     ) -> None:
-        self.method, self.lam, self.encoding, self.gate = method, lam, encoding, gate
-        self.modalities = method_modalities(method, tuple(trackers))
+        self.method, self.gate = method, gate
+        self.modalities = method_modalities(method.name, tuple(trackers))
         self.trackers = trackers
         self.switch = Switcher(thresholds)
         self.started: set[str] = set()
 
     def _decide(self, streams: Mapping[str, StreamOutputs]) -> Decisions:
-        return decide(self.method, streams, lam=self.lam, encoding=self.encoding, gate=self.gate)
+        return decide(self.method, streams, gate=self.gate)
 
     def step(self, detections: Mapping[str, StreamOutputs], frames: Mapping[str, np.ndarray]) -> FrameOutcome:
         """Decide one frame from each stream's detection (one frame) and image."""

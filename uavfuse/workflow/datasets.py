@@ -8,9 +8,9 @@ from omegaconf import DictConfig
 
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.fingerprint import dataset_fingerprint
-from uavfuse.data.layout import SPLITS
 from uavfuse.data.synth import generate_dataset
 from uavfuse.errors import DatasetError
+from uavfuse.names import SPLITS
 
 
 def ensure_dataset(cfg: DictConfig) -> Path:

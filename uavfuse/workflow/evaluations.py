@@ -20,10 +20,11 @@ from mlflow.tracking import MlflowClient
 from omegaconf import DictConfig
 
 from uavfuse.config import EvalConfig, eval_config
-from uavfuse.evaluation import SPLITS, THETA_GRID, evaluate_method
+from uavfuse.evaluation import THETA_GRID, evaluate_method
 from uavfuse.evaluation.job import CALIBRATION_SPLIT
 from uavfuse.evaluation.version import code_version
-from uavfuse.fusion.methods import LAMBDA_METHODS
+from uavfuse.fusion.methods import LAMBDA_METHODS, Method
+from uavfuse.names import EVAL_SPLITS
 from uavfuse.records.paired import PairedFrames
 from uavfuse.report import ReportResult, build_report
 from uavfuse.report.collect import CELL
@@ -49,18 +50,16 @@ class EvalJob:
     ``uavfuse.report.collect.CELL``)."""
 
     seed: int
-    method: str
-    lam: float
-    encoding: str
+    method: Method
     theta_cls: str = "auto"
 
     @property
     def tags(self) -> dict[str, str]:
         values = {
             "seed": str(self.seed),
-            "fusion": self.method,
-            "lambda": str(float(self.lam)),
-            "encoding": self.encoding,
+            "fusion": self.method.name,
+            "lambda": str(self.method.lam),
+            "encoding": self.method.encoding,
             "theta_cls": str(self.theta_cls),
         }
         return {name: values[name] for name in CELL}
@@ -75,13 +74,13 @@ def eval_settings(job: EvalJob, ev: EvalConfig) -> dict[str, Any]:
     there enters the identity by itself), the θ grid, the splits and the calibration split."""
     others = {k: v for k, v in dataclasses.asdict(ev).items() if k not in JOB_AXES}
     return {
-        "method": job.method,
-        "lambda": float(job.lam),
-        "encoding": job.encoding,
+        "method": job.method.name,
+        "lambda": job.method.lam,
+        "encoding": job.method.encoding,
         **others,
         "theta_cls": str(ev.theta_cls),
         "theta_grid": list(THETA_GRID) if ev.theta_cls == "auto" else [],
-        "splits": list(SPLITS),
+        "splits": list(EVAL_SPLITS),
         "calibration_split": CALIBRATION_SPLIT,
     }
 
@@ -99,7 +98,7 @@ def expand_jobs(
     jobs = []
     for seed, method, encoding, theta in itertools.product(seeds, methods, encodings, thetas):
         lams = lambdas if method in LAMBDA_METHODS else [default_lambda]
-        jobs += [EvalJob(int(seed), method, float(lam), encoding, str(theta)) for lam in lams]
+        jobs += [EvalJob(int(seed), Method(method, lam, encoding), str(theta)) for lam in lams]
     return list(dict.fromkeys(jobs))
 
 
@@ -138,7 +137,7 @@ def run_evaluation(
     θ_cls calibrated on val (``auto``) records that θ in the study's manifest, evaluated or not."""
     ev = eval_config(cfg)
     settings = eval_settings(job, ev)
-    inputs = seed_artifacts.input_keys(SPLITS, job.encoding, job.method)
+    inputs = seed_artifacts.input_keys(EVAL_SPLITS, job.method.encoding, job.method.name)
     version = code_version()
     identity = run_identity(tracking.experiment, job.seed, settings, inputs, version)
     existing = finished_run(tracking.uri, tracking.experiment_id, identity)
@@ -149,12 +148,10 @@ def run_evaluation(
         _record_theta(cfg, job, theta, inputs, existing)
         return None
     splits = load_splits() if load_splits is not None else paired_splits(seed_artifacts)
-    gate = load_gate(seed_artifacts.gate(job.encoding)) if job.method == "gated" else None
+    gate = load_gate(seed_artifacts.gate(job.method.encoding)) if job.method.name == "gated" else None
     evaluation = evaluate_method(
         splits,
         job.method,
-        lam=job.lam,
-        encoding=job.encoding,
         theta=ev.theta_cls,
         gate=gate,
         acc_variant=ev.acc_variant,
@@ -177,7 +174,7 @@ def run_evaluation(
         tags=tags,
         params=params,
         parent_run_id=tracking.parent_run_id,
-        records={f"{s}/{m}": a for s in SPLITS for m, a in seed_artifacts.records[s].items()},
+        records={f"{s}/{m}": a for s in EVAL_SPLITS for m, a in seed_artifacts.records[s].items()},
     )
     _record_theta(cfg, job, evaluation.metrics[f"{CALIBRATION_SPLIT}/theta_cls"], inputs, run_id)
     return run_id
@@ -193,8 +190,6 @@ def _record_theta(
             cfg.study,
             job.seed,
             job.method,
-            job.lam,
-            job.encoding,
             theta=theta,
             inputs=inputs,
             run_id=run_id,

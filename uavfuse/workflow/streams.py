@@ -14,7 +14,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.config import stream_cfg
 from uavfuse.errors import ConfigError
-from uavfuse.evaluation import SPLITS
+from uavfuse.names import EVAL_SPLITS, SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore, MissingArtifactError
@@ -22,8 +22,6 @@ from uavfuse.workflow.inference import infer_stream
 from uavfuse.workflow.trained import SeedArtifacts, write_gate, write_streams
 from uavfuse.workflow.training import parse_settings, train_gate, train_precision, train_stream
 from uavfuse.workflow.workers import run_in_workers
-
-RECORD_SPLITS = ("train", "val", "test")
 
 
 def build_stream(
@@ -34,7 +32,7 @@ def build_stream(
     scfg = stream_cfg(cfg, modality)
     stages = train_stream(scfg, modality, seed, store)
     weights = stages["evidential"]
-    return stages, {split: infer_stream(scfg, modality, split, weights, store) for split in RECORD_SPLITS}
+    return stages, {split: infer_stream(scfg, modality, split, weights, store) for split in SPLITS}
 
 
 def stream_is_built(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> bool:
@@ -81,7 +79,7 @@ def train_seed(
     """Both streams' stages and records on every split, then one gate per encoding in
     ``gate_encodings``, for ``seed`` (reused if present); each recorded in the study's manifest
     (:mod:`uavfuse.workflow.trained`), from which everything outside training opens them."""
-    records: dict[str, dict[str, Artifact]] = {s: {} for s in RECORD_SPLITS}
+    records: dict[str, dict[str, Artifact]] = {s: {} for s in SPLITS}
     stages, trained = {}, {}
     for modality in cfg.modalities:
         stages[modality], by_split = build_stream(cfg, modality, seed, store)
@@ -97,7 +95,9 @@ def train_seed(
     return SeedArtifacts(records, gates)
 
 
-def paired_splits(seed_artifacts: SeedArtifacts, splits: Sequence[str] = SPLITS) -> dict[str, PairedFrames]:
+def paired_splits(
+    seed_artifacts: SeedArtifacts, splits: Sequence[str] = EVAL_SPLITS
+) -> dict[str, PairedFrames]:
     return {
         s: pair_records({m: read_records(a.path) for m, a in seed_artifacts.records[s].items()})
         for s in splits

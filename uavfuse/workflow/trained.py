@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from uavfuse.errors import ConfigError
+from uavfuse.fusion.methods import Method
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore
 
 MANIFESTS = "manifests"
@@ -74,8 +75,8 @@ def manifest_dir(artifacts: str | Path, study: str, seed: int) -> Path:
     return Path(artifacts) / MANIFESTS / study / f"seed-{int(seed)}"
 
 
-def theta_part(method: str, lam: float, encoding: str) -> str:
-    return f"theta-{method}-{float(lam):g}-{encoding}"
+def theta_part(method: Method) -> str:
+    return f"theta-{method.name}-{method.lam:g}-{method.encoding}"
 
 
 def write_part(artifacts: str | Path, study: str, seed: int, part: str, content: Mapping[str, Any]) -> Path:
@@ -119,9 +120,7 @@ def write_theta(
     artifacts: str | Path,
     study: str,
     seed: int,
-    method: str,
-    lam: float,
-    encoding: str,
+    method: Method,
     *,
     theta: float,
     inputs: Mapping[str, str],
@@ -130,7 +129,7 @@ def write_theta(
     """The ``theta-<method>-<λ>-<encoding>`` part: θ_cls calibrated on val from ``inputs`` (artifact keys
     as :meth:`SeedArtifacts.input_keys` names them), logged as MLflow run ``run_id``."""
     content = {"theta_cls": float(theta), "inputs": dict(inputs), "run_id": run_id}
-    return write_part(artifacts, study, seed, theta_part(method, lam, encoding), content)
+    return write_part(artifacts, study, seed, theta_part(method), content)
 
 
 def write_detect_track(
@@ -233,17 +232,17 @@ class TrainedSeed:
         records = {split: {m: self.records(split, m) for m in keys[split]} for split in keys}
         return SeedArtifacts(records, {e: self.gate(e) for e in gate_encodings})
 
-    def theta(self, method: str, lam: float, encoding: str) -> tuple[float, str]:
-        """The θ_cls the study's evaluation of (``method``, ``lam``, ``encoding``) calibrated on val from
-        this seed's current records, and its MLflow run id."""
-        part = self.parts.get(theta_part(method, lam, encoding))
+    def theta(self, method: Method) -> tuple[float, str]:
+        """The θ_cls the study's evaluation of ``method`` calibrated on val from this seed's current
+        records, and its MLflow run id."""
+        part = self.parts.get(theta_part(method))
         records = self.parts[STREAMS]["records"]
         current = {f"{s}/{m}": k for s, by_modality in records.items() for m, k in by_modality.items()}
-        current["gate"] = self.parts.get(f"gate-{encoding}", {}).get("key")
+        current["gate"] = self.parts.get(f"gate-{method.encoding}", {}).get("key")
         if part is None or part["inputs"] != {k: current.get(k) for k in part["inputs"]}:
             raise self._missing(
-                f"a θ_cls calibrated on val for method {method}, λ {float(lam):g}, encoding {encoding} "
-                "on its current records",
+                f"a θ_cls calibrated on val for method {method.name}, λ {method.lam:g}, encoding "
+                f"{method.encoding} on its current records",
                 f"{MAIN_JOB} with eval.theta_cls=auto",
             )
         return float(part["theta_cls"]), str(part["run_id"])

@@ -23,13 +23,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from uavfuse.errors import ConfigError
+from uavfuse.names import SPLITS
 
 GENERATOR_VERSION = 3
 """Bumped whenever the generator's output for a given config changes; part of ``config_hash``."""
 
-MODALITY_NAMES = ("infrared", "visible")
 TIER_NAMES = ("easy", "mid", "hard")
-SPLIT_NAMES = ("train", "val", "test")
 
 
 def _pair(lo: float, hi: float):
@@ -311,7 +310,7 @@ def validate_config(cfg: SynthConfig) -> None:
     """
     if cfg.fps <= 0:
         _fail("fps", cfg.fps, "must be > 0")
-    for split in SPLIT_NAMES:
+    for split in SPLITS:
         if getattr(cfg.splits, split) < 0:
             _fail(f"splits.{split}", getattr(cfg.splits, split), "must be >= 0")
     _check_range("n_frames", cfg.n_frames, lo=2)

@@ -31,9 +31,9 @@ from uavfuse.data.synth.labels import ModalityLabels, measure_attributes, modali
 from uavfuse.data.synth.render import RENDERERS
 from uavfuse.data.synth.scene import Scene, occluder_alpha, sample_scene
 from uavfuse.data.synth.trajectory import EventRequest, Trajectory, plan_trajectory, speed_limits
+from uavfuse.names import MODALITIES
 
 SPLIT_CODES = {"train": 0, "val": 1, "test": 2}
-MODALITIES = ("infrared", "visible")
 
 
 def sequence_name(split: str, index: int) -> str:

@@ -37,7 +37,7 @@ import cv2
 
 from uavfuse.console import Progress
 from uavfuse.data.attributes import ATTRIBUTE_FLAGS, write_attributes_sidecar
-from uavfuse.data.layout import ATTRIBUTES_CSV, MODALITIES, SPLITS, label_path, video_path
+from uavfuse.data.layout import ATTRIBUTES_CSV, label_path, video_path
 from uavfuse.data.synth.config import (
     GENERATOR_VERSION,
     SynthConfig,
@@ -50,6 +50,7 @@ from uavfuse.data.synth.render import RENDERERS
 from uavfuse.data.synth.sequence import plan_labels, plan_sequence
 from uavfuse.data.synth.trajectory import check_nominal_geometry
 from uavfuse.errors import DatasetError
+from uavfuse.names import MODALITIES, SPLITS
 
 MANIFEST = "synth.json"
 FORMAT = "uavfuse-synth"

@@ -30,7 +30,7 @@ import torch
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import Scored, score_candidates, split_metrics
-from uavfuse.fusion.methods import MethodOutput, StreamOutputs, method_modalities
+from uavfuse.fusion.methods import Method, MethodOutput, StreamOutputs, method_modalities
 from uavfuse.records.paired import PairedFrames
 from uavfuse.switching.loop import DetectTrack, frame_outputs, outcomes_output
 from uavfuse.switching.switcher import PERCENTILE, Thresholds
@@ -45,7 +45,7 @@ VERIFICATION = {"detect_track_peak": "peak", "detect_track_verify": "verify"}
 class Run:
     """One method under one tracking configuration and its thresholds."""
 
-    method: str
+    method: Method
     configuration: str
     thresholds: Thresholds
 
@@ -67,8 +67,6 @@ def run_split(
     runs: Sequence[Run],
     nets: Mapping[str, Mapping[str, SiamTracker]],
     *,
-    lam: float = 1.0,
-    encoding: str = "vacuous",
     device: torch.device | None = None,
 ) -> dict[Run, RunFrames]:
     """Every run over every sequence of ``paired`` (records of ``dataset``'s split); ``nets[configuration]
@@ -85,12 +83,12 @@ def run_split(
         seq = dataset[name]
         loops = {}
         for run in runs:
-            streams = method_modalities(run.method, modalities)
+            streams = method_modalities(run.method.name, modalities)
             trackers = {
                 m: StreamTracker(nets[run.configuration][m], device, VERIFICATION[run.configuration])
                 for m in streams
             }
-            loops[run] = DetectTrack(run.method, run.thresholds, trackers, lam=lam, encoding=encoding)
+            loops[run] = DetectTrack(run.method, run.thresholds, trackers)
         decoders = [seq.frames(m, 0, index.size) for m in modalities]
         for i, images in zip(index, zip(*decoders, strict=True), strict=True):
             frames = dict(zip(modalities, images, strict=True))
@@ -101,9 +99,8 @@ def run_split(
 
 
 def _run_frames(run: Run, outcomes: list, paired: PairedFrames) -> RunFrames:
-    output, track = outcomes_output(
-        run.method, method_modalities(run.method, tuple(paired.streams)), outcomes
-    )
+    name = run.method.name
+    output, track = outcomes_output(name, method_modalities(name, tuple(paired.streams)), outcomes)
     return RunFrames(track, output, score_candidates(output, paired))
 
 

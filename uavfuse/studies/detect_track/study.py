@@ -39,7 +39,8 @@ from uavfuse.data.synth.config import as_synth_config
 from uavfuse.detector.device import resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import calibrate_theta, score_candidates, split_metrics
-from uavfuse.fusion.methods import BELIEF_FUSION, FUSION_ORDER, STREAM_METHODS, apply_method
+from uavfuse.fusion.methods import BELIEF_FUSION, FUSION_ORDER, STREAM_METHODS, Method, apply_method
+from uavfuse.names import EVAL_SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.report.layout import DISPLAY
@@ -68,7 +69,6 @@ from uavfuse.workflow.networks import load_tracker
 from uavfuse.workflow.trained import TrainedSeed, write_detect_track
 from uavfuse.workflow.training import parse_settings
 
-SPLITS = ("val", "test")
 CONFIG_STAGE = {f"detect_track_{v}": stage for v, stage in VERIFICATION_STAGE.items()}
 TRACKING = tuple(CONFIG_STAGE)
 SENSITIVITY_CONFIGURATION = "detect_track_peak"  # the study's own
@@ -95,24 +95,25 @@ def _stream_task(cfg: dict, seed: int, modality: str, root: str) -> dict[str, An
         split: infer_stream(
             _data_cfg(cfg, modality, Path(root)), modality, split, weights[modality], store, progress=False
         )
-        for split in SPLITS
+        for split in EVAL_SPLITS
     }
     trackers = train_trackers(cfg, modality, seed, weights[modality], store)
     return {"records": records, "trackers": trackers}
 
 
 def _paired(records: dict[str, dict[str, Artifact]]) -> dict[str, PairedFrames]:
-    return {s: pair_records({m: read_records(a.path) for m, a in records[s].items()}) for s in SPLITS}
+    return {s: pair_records({m: read_records(a.path) for m, a in records[s].items()}) for s in EVAL_SPLITS}
 
 
-def _detect_rows(paired: dict[str, PairedFrames], thetas: dict[str, float], variant: str) -> list[dict]:
+def _detect_rows(paired: dict[str, PairedFrames], thetas: dict[Method, float], variant: str) -> list[dict]:
     rows = []
     for method, theta in thetas.items():
         out = apply_method(method, paired["test"])
         metrics = split_metrics(out, score_candidates(out, paired["test"]), paired["test"], theta, variant)
         values = {"acc": metrics["acc"], "miou": metrics["miou"], "track_share": 0.0, "switches_per_100": 0.0}
         rows += [
-            {"configuration": "detect", "method": method, "metric": k, "value": v} for k, v in values.items()
+            {"configuration": "detect", "method": method.name, "metric": k, "value": v}
+            for k, v in values.items()
         ]
     return rows
 
@@ -138,13 +139,13 @@ def _evaluation_task(
     dt = cfg.detect_track
     variant = str(cfg.eval.acc_variant)
     weights, main_records = _main_job(cfg, seed)
-    methods = list(dt.methods)
+    methods = [Method(name) for name in dt.methods]  # λ = 1, vacuous: the study's setting
     tracking = [c for c in dt.configurations if c in TRACKING]
     default = _paired(main_records)
     if data == "default":
         paired = default
     else:
-        paired = _paired({s: {m: streams[m]["records"][s] for m in FUSION_ORDER} for s in SPLITS})
+        paired = _paired({s: {m: streams[m]["records"][s] for m in FUSION_ORDER} for s in EVAL_SPLITS})
     thetas = {}
     for method in methods:  # the main job's output gate: θ_cls calibrated on the default val split
         out = apply_method(method, default["val"])
@@ -156,7 +157,7 @@ def _evaluation_task(
         for c in tracking
     }
     first = seed == int(cfg.seeds[0]) and data == "default"
-    datasets = {s: AntiUAVDataset(Path(roots[data]), s) for s in SPLITS}
+    datasets = {s: AntiUAVDataset(Path(roots[data]), s) for s in EVAL_SPLITS}
     device = resolve_device(cfg.trainer.accelerator)
     rows = _detect_rows(paired, thetas, variant) if "detect" in dt.configurations else []
     start = [Run(m, c, permissive(thetas[m])) for m in methods for c in tracking]
@@ -166,27 +167,27 @@ def _evaluation_task(
         calibrated = calibrated_thresholds(calibration[run], run.thresholds)
         runs.append(Run(run.method, run.configuration, calibrated))
         thresholds.append(
-            {"seed": seed, "data": data, "method": run.method, "configuration": run.configuration}
+            {"seed": seed, "data": data, "method": run.method.name, "configuration": run.configuration}
             | dataclasses.asdict(calibrated)
         )
         if first:
-            samples[(run.configuration, run.method)] = _samples(calibration[run])
+            samples[(run.configuration, run.method.name)] = _samples(calibration[run])
     tested = run_split(datasets["test"], paired["test"], runs, nets, device=device)
     for run in runs:
         metrics = run_metrics(tested[run], paired["test"], variant)
         rows += [
-            {"configuration": run.configuration, "method": run.method, "metric": k, "value": v}
+            {"configuration": run.configuration, "method": run.method.name, "metric": k, "value": v}
             for k, v in metrics.items()
         ]
     sensitivity = []
-    if first and "dbf" in methods:
+    if first and "dbf" in dt.methods:
         grid = [
             (run.configuration, name, offset, t)
             for run in runs
-            if run.method == "dbf" and run.configuration == SENSITIVITY_CONFIGURATION
+            if run.method.name == "dbf" and run.configuration == SENSITIVITY_CONFIGURATION
             for name, offset, t in sensitivity_grid(run.thresholds)
         ]
-        probe = [Run("dbf", c, t) for c, _, _, t in grid]
+        probe = [Run(Method("dbf"), c, t) for c, _, _, t in grid]
         probed = run_split(datasets["val"], paired["val"], list(dict.fromkeys(probe)), nets, device=device)
         for (config, name, offset, t), run in zip(grid, probe, strict=True):
             sensitivity.append(

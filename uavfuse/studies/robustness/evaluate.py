@@ -1,8 +1,9 @@
 """Metrics of every method on one condition's paired frames, with θ_cls calibrated on clean val.
 
-A *setting* is one (method, encoding, λ) of :func:`uavfuse.workflow.evaluations.expand_jobs` (λ varies for
-DBF and DBF-doc only). Its θ_cls is calibrated once per seed on the clean val split (the main job's
-rule, :func:`uavfuse.evaluation.scoring.calibrate_theta`) and applied unchanged under every corruption.
+A *setting* is one :class:`~uavfuse.fusion.methods.Method` (method, λ, encoding) of
+:func:`uavfuse.workflow.evaluations.expand_jobs` (λ varies for DBF and DBF-doc only). Its θ_cls is
+calibrated once per seed on the clean val split (the main job's rule,
+:func:`uavfuse.evaluation.scoring.calibrate_theta`) and applied unchanged under every corruption.
 Per condition and setting (:func:`condition_rows`) the metrics are those of the evaluation
 (:func:`uavfuse.evaluation.scoring.split_metrics`: ``acc``, ``ap50``, ``miou``, ``ece``, and u as a
 failure signal: ``auroc_cls``, the AUROC of u for a wrong presence decision, ``auroc_fail_u`` for a
@@ -18,12 +19,11 @@ reported box with IoU < 0.5) plus
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
 from uavfuse.evaluation.scoring import FAILURE_IOU, calibrate_theta, score_candidates, split_metrics
-from uavfuse.fusion.methods import FUSION_ORDER, GateFn, MethodOutput, apply_method
+from uavfuse.fusion.methods import FUSION_ORDER, GateFn, Method, MethodOutput, apply_method
 from uavfuse.records.paired import PairedFrames
 from uavfuse.workflow.evaluations import expand_jobs
 
@@ -40,29 +40,19 @@ METRICS = (
 )
 
 
-@dataclass(frozen=True)
-class Setting:
-    """One evaluated (method, encoding, λ)."""
-
-    method: str
-    encoding: str
-    lam: float
-
-
-def settings(methods: Sequence[str], encodings: Sequence[str], lambdas: Sequence[float]) -> list[Setting]:
+def settings(methods: Sequence[str], encodings: Sequence[str], lambdas: Sequence[float]) -> list[Method]:
     """Every setting of these axes (λ for DBF / DBF-doc only; the others at λ = 1)."""
-    jobs = expand_jobs([0], methods, lambdas, encodings, ["auto"])
-    return [Setting(j.method, j.encoding, j.lam) for j in jobs]
+    return [job.method for job in expand_jobs([0], methods, lambdas, encodings, ["auto"])]
 
 
-def method_output(paired: PairedFrames, setting: Setting, gates: Mapping[str, GateFn]) -> MethodOutput:
-    gate = gates.get(setting.encoding) if setting.method == "gated" else None
-    return apply_method(setting.method, paired, lam=setting.lam, encoding=setting.encoding, gate=gate)
+def method_output(paired: PairedFrames, setting: Method, gates: Mapping[str, GateFn]) -> MethodOutput:
+    gate = gates.get(setting.encoding) if setting.name == "gated" else None
+    return apply_method(setting, paired, gate=gate)
 
 
 def calibrated_thetas(
-    val: PairedFrames, chosen: Sequence[Setting], gates: Mapping[str, GateFn], acc_variant: str
-) -> dict[Setting, float]:
+    val: PairedFrames, chosen: Sequence[Method], gates: Mapping[str, GateFn], acc_variant: str
+) -> dict[Method, float]:
     """θ_cls of each setting: the best val Acc over the θ grid (ties: the largest θ)."""
     out = {}
     for setting in chosen:
@@ -86,7 +76,7 @@ def decision_correct(out: MethodOutput, paired: PairedFrames, theta: float) -> n
 
 def condition_rows(
     paired: PairedFrames,
-    thetas: Mapping[Setting, float],
+    thetas: Mapping[Method, float],
     gates: Mapping[str, GateFn],
     acc_variant: str,
     conflicts: Mapping[str, np.ndarray],
@@ -106,6 +96,6 @@ def condition_rows(
         out = method_output(paired, setting, gates)
         metrics = split_metrics(out, score_candidates(out, paired), paired, theta, acc_variant)
         metrics.update(pair_metrics[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
-        head = {"method": setting.method, "encoding": setting.encoding, "lambda": setting.lam}
+        head = {"method": setting.name, "encoding": setting.encoding, "lambda": setting.lam}
         rows += [{**head, "metric": name, "value": float(metrics[name])} for name in METRICS]
     return rows

@@ -21,13 +21,13 @@ from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import ENCODINGS
-from uavfuse.fusion.methods import METHODS, stream_conflict
+from uavfuse.fusion.methods import METHODS, Method, stream_conflict
+from uavfuse.names import EVAL_SPLITS
 from uavfuse.report.render import write_table
 from uavfuse.studies.base import FolderStudy
 from uavfuse.studies.robustness import figures
 from uavfuse.studies.robustness.conditions import Condition, conditions, parse_corruption
 from uavfuse.studies.robustness.evaluate import (
-    Setting,
     both_detect,
     calibrated_thetas,
     condition_rows,
@@ -69,7 +69,7 @@ def _extra_streams(cfg: DictConfig, seed: int) -> list[CorruptedStream]:
         raise ConfigError(
             f"robustness.extra_view: {view.corruption} does not change the {view.modality} frames"
         )
-    return [CorruptedStream(seed, view.modality, split, degradation, view.name) for split in ("val", "test")]
+    return [CorruptedStream(seed, view.modality, split, degradation, view.name) for split in EVAL_SPLITS]
 
 
 def _tag(rows: list[dict], **head) -> list[dict]:
@@ -101,7 +101,7 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
             conflicts[(encoding, condition.scope, condition.name, condition.severity)] = values[both]
         keep[(inputs.seed, condition)] = (paired, thetas)
     extra = {s.split: s for s in _extra_streams(cfg, inputs.seed)}
-    chosen_views = [Setting(m, e, FIGURE_LAMBDA) for m in rb.view_methods for e in rb.encodings]
+    chosen_views = [Method(m, FIGURE_LAMBDA, e) for m in rb.view_methods for e in rb.encodings]
     view_rows = []
     for label, added in (("2 streams", ()), (f"3 views (+{rb.extra_view.name})", tuple(extra.values()))):
         by_split = {s.split: {s.view: artifacts[s]} for s in added}
@@ -128,7 +128,7 @@ def _uncertainty_samples(keep, tidy: pd.DataFrame):
         for (_, cond), (paired, thetas) in keep.items():
             if cond != condition:
                 continue
-            setting = Setting(method, top.encoding, FIGURE_LAMBDA)
+            setting = Method(method, FIGURE_LAMBDA, top.encoding)
             out = method_output(paired, setting, {})
             u.append(out.uncertainty)
             correct.append(decision_correct(out, paired, thetas[setting]))
@@ -147,7 +147,7 @@ class Built:
     every corrupted stream's records artifact and the record frame stride."""
 
     conditions: list[Condition]
-    settings: list[Setting]
+    settings: list[Method]
     inputs: dict[int, SeedInputs]
     artifacts: dict[CorruptedStream, Artifact]
     stride: int
@@ -175,7 +175,7 @@ class RobustnessStudy(FolderStudy):
     def check(self) -> None:
         super().check()
         cfg, rb = self.cfg, self.cfg.robustness
-        if rb.split not in ("val", "test"):
+        if rb.split not in EVAL_SPLITS:
             raise ConfigError(f"robustness.split must be val or test, got {rb.split!r}")
         if isinstance(rb.frame_stride, bool) or int(rb.frame_stride) < 1:
             raise ConfigError(f"robustness.frame_stride must be an int >= 1, got {rb.frame_stride!r}")
