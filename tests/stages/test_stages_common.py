@@ -99,6 +99,21 @@ def test_decay_factor_limits():
     assert decay_factor(10, 40, 0.1, "constant") == 1.0
 
 
+def test_siamcar_decay_counts_in_epochs():
+    # 8 epochs of 10 steps: 0.2 ** (1 - e / 5) in epochs 0-4, then lrf ** ((e - 5) / (8 - 6)) in 5-7
+    factor = lambda step: decay_factor(step, 80, 0.1, "siamcar", steps_per_epoch=10)  # noqa: E731
+    assert [factor(s) for s in (0, 9, 10, 49)] == pytest.approx([0.2, 0.2, 0.2**0.8, 0.2**0.2])
+    assert [factor(s) for s in (50, 65, 79, 500)] == pytest.approx([1.0, 0.1**0.5, 0.1, 0.1])
+    assert decay_factor(59, 60, 0.1, "siamcar", steps_per_epoch=10) == 1.0  # no epoch after the 6th
+    assert decay_factor(5, 7, 0.1, "siamcar", steps_per_epoch=2) == pytest.approx(0.2**0.6)  # E = 4
+    with pytest.raises(ConfigError, match="needs steps_per_epoch"):
+        decay_factor(0, 80, 0.1, "siamcar")
+    cfg = OptimConfig(lr0=0.005, lrf=0.1, decay="siamcar")
+    assert StepSchedule(cfg, 80, 0, steps_per_epoch=10).group_lr(65, 0.005, is_bias=False) == pytest.approx(
+        0.005 * 0.1**0.5
+    )
+
+
 def test_schedule_values_at_known_steps():
     cfg = OptimConfig(lr0=0.01, lrf=0.01, momentum=0.937, warmup_bias_lr=0.1, warmup_momentum=0.8)
     sched = StepSchedule(cfg, total_steps=1000, warmup=100)
@@ -135,6 +150,8 @@ def test_schedule_apply_sets_groups_and_momentum():
     StepSchedule(adam_cfg, 100, 0).apply(adam, 50)
     for group in adam.param_groups:
         assert group["lr"] == pytest.approx(1e-3 * 0.505) and group["betas"] == (0.9, 0.999)
+    classic = build_optimizer(param_groups(model, 1e-4, 1e-3), OptimConfig(optimizer="sgd_classic"))
+    assert isinstance(classic, torch.optim.SGD) and not classic.defaults["nesterov"]
 
 
 def test_param_groups_respect_include_and_requires_grad():

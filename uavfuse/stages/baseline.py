@@ -120,7 +120,7 @@ class BaselineStage(L.LightningModule):
     def build_schedule(self) -> StepSchedule:
         """LR / momentum schedule over the whole budget (raises ConfigError if the warm-up does not fit)."""
         warm = warmup_steps(self.cfg.optim, self.steps_per_epoch, self.total_steps)
-        return StepSchedule(self.cfg.optim, self.total_steps, warm)
+        return StepSchedule(self.cfg.optim, self.total_steps, warm, self.steps_per_epoch)
 
     def apply_schedule(self, optimizer: torch.optim.Optimizer, step: int) -> None:
         self.schedule.apply(optimizer, step)

@@ -7,11 +7,13 @@ whose state goes into the Lightning checkpoint).
 Learning rate (YOLOv5's recipe, but tied to the step budget instead of the epoch counter, DESIGN.md §8):
 with ``x = min(step, total) / total`` the decay factor is
 ``linear: lf(x) = (1 - x)(1 - lrf) + lrf`` or ``cosine: lf(x) = lrf + (1 - lrf)(1 + cos(pi x)) / 2``
-(``constant: lf = 1``), so ``lr(0) = lr0`` and ``lr(total) = lr0 * lrf``. During the first ``W`` warm-up
-steps (``r = step / W``) every group ramps linearly from 0 to ``lr0 * lf(x)`` except the bias group,
-which falls from ``warmup_bias_lr`` to it; SGD momentum (Adam's beta1) ramps from ``warmup_momentum``
-to ``momentum``. ``W = max(round(warmup_epochs * steps_per_epoch), warmup_min_steps)`` as in YOLOv5
-(its minimum of 100 iterations is the §8 "warm-up in steps" guard for short schedules).
+(``constant: lf = 1``), so ``lr(0) = lr0`` and ``lr(total) = lr0 * lrf``; ``siamcar`` is SiamCAR's
+epoch-wise schedule (:func:`siamcar_factor`: a geometric warm-up from ``lr0 / 5``, then log-spaced down
+to ``lr0 * lrf``; SiamCAR's own ``lrf`` is 0.1). During the first ``W`` warm-up steps
+(``r = step / W``) every group ramps linearly from 0 to ``lr0 * lf(x)`` except the bias group, which
+falls from ``warmup_bias_lr`` to it; SGD momentum (Adam's beta1) ramps from ``warmup_momentum`` to
+``momentum``. ``W = max(round(warmup_epochs * steps_per_epoch), warmup_min_steps)`` as in YOLOv5 (its
+minimum of 100 iterations is the §8 "warm-up in steps" guard for short schedules).
 
 EMA (YOLOv5's ModelEMA): after update ``t`` (1-based) ``ema <- d_t ema + (1 - d_t) model`` with
 ``d_t = decay (1 - exp(-t / tau))`` for every floating-point parameter and buffer (batch-norm statistics,
@@ -37,8 +39,9 @@ from torch import nn
 
 from uavfuse.errors import ConfigError
 
-DECAYS = ("linear", "cosine", "constant")
-OPTIMIZERS = ("sgd", "adamw", "adam")
+DECAYS = ("linear", "cosine", "constant", "siamcar")
+OPTIMIZERS = ("sgd", "adamw", "adam", "sgd_classic")
+SIAMCAR_WARMUP_EPOCHS, SIAMCAR_WARMUP_START = 5, 0.2  # SiamCAR's: lr0 / 5 → lr0 over the first 5 epochs
 
 
 @dataclass
@@ -114,8 +117,15 @@ def warmup_steps(cfg: OptimConfig, steps_per_epoch: int, total_steps: int) -> in
     return steps
 
 
-def decay_factor(step: int, total_steps: int, lrf: float, decay: str) -> float:
-    """``lf(x)`` of the module docs at ``x = min(step, total) / total``: 1 at step 0, ``lrf`` at the end."""
+def decay_factor(
+    step: int, total_steps: int, lrf: float, decay: str, steps_per_epoch: int | None = None
+) -> float:
+    """``lf(x)`` of the module docs at ``x = min(step, total) / total``: 1 at step 0 (``siamcar``: 0.2),
+    ``lrf`` at the end; ``siamcar`` counts in epochs of ``steps_per_epoch`` steps (:func:`siamcar_factor`)."""
+    if decay == "siamcar":
+        if steps_per_epoch is None:
+            raise ConfigError("decay siamcar counts in epochs: it needs steps_per_epoch")
+        return siamcar_factor(step, total_steps, lrf, steps_per_epoch)
     x = min(max(step, 0), total_steps) / total_steps
     if decay == "linear":
         return (1.0 - x) * (1.0 - lrf) + lrf
@@ -126,17 +136,33 @@ def decay_factor(step: int, total_steps: int, lrf: float, decay: str) -> float:
     raise ConfigError(f"decay must be one of {DECAYS}, got {decay!r}")
 
 
+def siamcar_factor(step: int, total_steps: int, lrf: float, steps_per_epoch: int) -> float:
+    """SiamCAR's factor, constant within an epoch: of ``E = ceil(total_steps / steps_per_epoch)`` epochs,
+    epoch ``e = min(step // steps_per_epoch, E - 1)`` gets ``0.2 ** (1 - e / 5)`` in the warm-up (the first
+    :data:`SIAMCAR_WARMUP_EPOCHS`, from :data:`SIAMCAR_WARMUP_START`), then ``lrf ** ((e - 5) / (E - 6))``:
+    log-spaced from 1 at epoch 5 to ``lrf`` at the last (1 throughout when that is epoch 5)."""
+    epochs = math.ceil(total_steps / steps_per_epoch)
+    epoch = min(max(step, 0) // steps_per_epoch, epochs - 1)
+    if epoch < SIAMCAR_WARMUP_EPOCHS:
+        return SIAMCAR_WARMUP_START ** (1 - epoch / SIAMCAR_WARMUP_EPOCHS)
+    decay = epochs - SIAMCAR_WARMUP_EPOCHS
+    return lrf ** ((epoch - SIAMCAR_WARMUP_EPOCHS) / (decay - 1)) if decay > 1 else 1.0
+
+
 @dataclass(frozen=True)
 class StepSchedule:
-    """Learning rate and momentum of every parameter group as a function of the optimizer step."""
+    """Learning rate and momentum of every parameter group as a function of the optimizer step;
+    ``steps_per_epoch`` is the epoch the ``siamcar`` decay counts in (required by it)."""
 
     cfg: OptimConfig
     total_steps: int
     warmup: int
+    steps_per_epoch: int | None = None
 
     def group_lr(self, step: int, base_lr: float, is_bias: bool) -> float:
         """LR of a group whose un-warmed value is ``base_lr * lf(x)`` at optimizer step ``step``."""
-        target = base_lr * decay_factor(step, self.total_steps, self.cfg.lrf, self.cfg.decay)
+        factor = decay_factor(step, self.total_steps, self.cfg.lrf, self.cfg.decay, self.steps_per_epoch)
+        target = base_lr * factor
         if step >= self.warmup:
             return target
         r = step / self.warmup
@@ -203,11 +229,13 @@ def param_groups(
 
 
 def build_optimizer(groups: list[dict[str, Any]], cfg: OptimConfig) -> torch.optim.Optimizer:
-    """SGD (Nesterov), AdamW or Adam over ``groups`` (from :func:`param_groups`); beta1 = momentum."""
+    """SGD (Nesterov), AdamW, Adam or ``sgd_classic`` (SGD with classical momentum: SiamCAR's) over
+    ``groups`` (from :func:`param_groups`, or a stage's own, each with its ``weight_decay``); beta1 =
+    momentum."""
     if not groups:
         raise ConfigError("no trainable parameters to optimise")
-    if cfg.optimizer == "sgd":
-        return torch.optim.SGD(groups, lr=cfg.lr0, momentum=cfg.momentum, nesterov=True)
+    if cfg.optimizer in ("sgd", "sgd_classic"):
+        return torch.optim.SGD(groups, lr=cfg.lr0, momentum=cfg.momentum, nesterov=cfg.optimizer == "sgd")
     if cfg.optimizer == "adamw":
         return torch.optim.AdamW(groups, lr=cfg.lr0, betas=(cfg.momentum, 0.999))
     if cfg.optimizer == "adam":

@@ -83,7 +83,7 @@ class GaussianStage(BaselineStage):
     def build_schedule(self) -> StepSchedule:
         """The fine-tune phase's schedule (its step 0 is the first fine-tune step)."""
         warm = warmup_steps(self.cfg.optim, self.steps_per_epoch, self.finetune_steps)
-        return StepSchedule(self.cfg.optim, self.finetune_steps, warm)
+        return StepSchedule(self.cfg.optim, self.finetune_steps, warm, self.steps_per_epoch)
 
     def apply_schedule(self, optimizer: torch.optim.Optimizer, step: int) -> None:
         if self.in_head_phase(step):
