@@ -24,8 +24,7 @@ detect_track:
     epochs: 20              # warm-up over 5 epochs, then log decay to 0.0005; layers 2-4 train from
     pairs_per_epoch: 20000  # epoch 10 at 0.1x the learning rate
     batch_size: 80
-    lr: 0.005
-    schedule: siamcar
+    optim: {lr0: 0.005, decay: siamcar, lrf: 0.1}
     train_backbone: true
     backbone_from_epoch: 10
     backbone_lr_scale: 0.1
@@ -33,18 +32,16 @@ detect_track:
     epochs: 30
     pairs_per_epoch: 20000
     batch_size: 80
-    lr: 1.0e-4
-    schedule: constant
+    optim: {lr0: 1.0e-4, decay: constant}
   evidential:               # Stage 2: evidential head, 40 epochs, lr 1e-4 cosine-annealed, KL over 10
     epochs: 40
     pairs_per_epoch: 20000
     batch_size: 80
-    lr: 1.0e-4
-    schedule: cosine
+    optim: {lr0: 1.0e-4, decay: cosine}
     kl_anneal_fraction: 0.25
   verify:                   # beyond the study: the verification head (Adam, as the demo)
     epochs: 10
     pairs_per_epoch: 20000
     batch_size: 80
-    lr: 1.0e-3
+    optim: {lr0: 1.0e-3}
     kl_anneal_fraction: 0.25

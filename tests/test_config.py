@@ -163,10 +163,15 @@ def test_the_detect_track_paper_experiment_is_the_appendix_on_siamcar():
     assert cfg.task == "detect_track" and cfg.study == "paper" and cfg.dataset.generate is False
     assert dt.backbone == "resnet50" and list(dt.data) == ["default"]
     siamcar, gaussian, evidential = (stage_config(dt, s) for s in ("siamcar", "gaussian", "evidential"))
-    assert (siamcar.epochs, siamcar.schedule, siamcar.backbone_from_epoch) == (20, "siamcar", 10)
-    assert (gaussian.epochs, gaussian.optimizer, gaussian.lr) == (30, "sgd", 1e-4)
-    assert gaussian.weight_decay == 1e-4 and gaussian.schedule == "constant"
-    assert (evidential.epochs, evidential.lr, evidential.schedule) == (40, 1e-4, "cosine")
+    assert (siamcar.epochs, siamcar.optim.decay, siamcar.optim.lrf, siamcar.backbone_from_epoch) == (
+        20,
+        "siamcar",
+        0.1,
+        10,
+    )
+    assert (gaussian.epochs, gaussian.optim.optimizer, gaussian.optim.lr0) == (30, "sgd_classic", 1e-4)
+    assert gaussian.optim.weight_decay == 1e-4 and gaussian.optim.decay == "constant"
+    assert (evidential.epochs, evidential.optim.lr0, evidential.optim.decay) == (40, 1e-4, "cosine")
     assert evidential.kl_anneal_fraction * evidential.epochs == 10  # KL annealed over the first 10 epochs
     assert siamcar.total_steps == 20 * 250
     assert compose_study(["experiment=paper"]).detect_track.backbone == "detector"  # not part of paper

@@ -46,6 +46,7 @@ from uavfuse.stages.configs import (
     GateConfig,
     GaussianConfig,
     TrackerStageConfig,
+    tracker_optim,
 )
 
 SCHEMA_NAME = "study_schema"
@@ -215,8 +216,12 @@ class RobustnessConfig:
     out: str = "${paths.reports}/robustness"
 
 
-def _tracker_stage(phase: str, **values: Any) -> Any:
-    return field(default_factory=lambda: TrackerStageConfig(phase=phase, **values))
+def _tracker_stage(phase: str, max_steps: int, lr0: float, optimizer: str = "sgd_classic") -> Any:
+    return field(
+        default_factory=lambda: TrackerStageConfig(
+            phase=phase, max_steps=max_steps, optim=tracker_optim(lr0, optimizer)
+        )
+    )
 
 
 @dataclass
@@ -241,10 +246,10 @@ class DetectTrackConfig:
     reappearance: SynthConfig = field(default_factory=lambda: SynthConfig(name="reappearance"))
     backbone: str = "detector"
     checkpoint: str | None = None
-    siamcar: TrackerStageConfig = _tracker_stage("siamcar", max_steps=200, lr=0.01)
-    gaussian: TrackerStageConfig = _tracker_stage("gaussian", max_steps=60, lr=1e-3)
-    evidential: TrackerStageConfig = _tracker_stage("evidential", max_steps=100, lr=1e-3)
-    verify: TrackerStageConfig = _tracker_stage("verify", optimizer="adam", max_steps=100, lr=0.01)
+    siamcar: TrackerStageConfig = _tracker_stage("siamcar", max_steps=200, lr0=0.01)
+    gaussian: TrackerStageConfig = _tracker_stage("gaussian", max_steps=60, lr0=1e-3)
+    evidential: TrackerStageConfig = _tracker_stage("evidential", max_steps=100, lr0=1e-3)
+    verify: TrackerStageConfig = _tracker_stage("verify", max_steps=100, lr0=0.01, optimizer="adam")
     pairs_gap: int = 20
     pairs_shift: float = 0.15
     pairs_scale: float = 0.2

@@ -12,6 +12,7 @@ from uavfuse.data import AntiUAVDataset, FrameCache
 from uavfuse.data.stream import normalise_images
 from uavfuse.detector import YOLOv5
 from uavfuse.errors import ConfigError
+from uavfuse.stages.configs import tracker_optim
 from uavfuse.stages.tracker import TrackerStage, TrackerStageConfig
 from uavfuse.tracker.geometry import DETECTOR, STRIDE
 from uavfuse.tracker.loss import siamcar_loss, tracker_targets
@@ -71,7 +72,11 @@ def test_the_siamcar_phase_lowers_its_loss_and_keeps_the_backbone(pairs):
     backbone = [p.detach().clone() for p in tracker.backbone.parameters()]
     heads = [p.detach().clone() for p in (*tracker.var.parameters(), *tracker.evi.parameters())]
     before = _loss(tracker, pairs)
-    _fit(TrackerStage(tracker, TrackerStageConfig(phase="siamcar", max_steps=40, lr=0.02)), pairs, 40)
+    _fit(
+        TrackerStage(tracker, TrackerStageConfig(phase="siamcar", max_steps=40, optim=tracker_optim(0.02))),
+        pairs,
+        40,
+    )
     assert _loss(tracker, pairs) < before
     assert all(torch.equal(a, b) for a, b in zip(backbone, tracker.backbone.parameters(), strict=True))
     assert all(
@@ -88,7 +93,7 @@ def test_the_uncertainty_phases_train_only_their_head(pairs, phase):
         n: p.detach().clone() for n, p in tracker.named_parameters() if not n.startswith(("var.", "evi."))
     }
     start = [p.detach().clone() for p in head.parameters()]
-    _fit(TrackerStage(tracker, TrackerStageConfig(phase=phase, max_steps=4, lr=0.01)), pairs, 4)
+    _fit(TrackerStage(tracker, TrackerStageConfig(phase=phase, max_steps=4)), pairs, 4)
     assert any(not torch.equal(a, b) for a, b in zip(start, head.parameters(), strict=True))
     assert all(torch.equal(p, others[n]) for n, p in tracker.named_parameters() if n in others)
     buffers = dict(tracker.named_buffers())
@@ -109,7 +114,9 @@ def test_the_verify_phase_learns_to_tell_the_target_from_a_drifted_box(pairs):
     backbone = torch.nn.Sequential(torch.nn.Conv2d(3, 16, STRIDE, STRIDE), torch.nn.SiLU())
     tracker = SiamTracker(backbone, verification=True)
     _fit(
-        TrackerStage(tracker, TrackerStageConfig(phase="verify", optimizer="adam", max_steps=60, lr=0.01)),
+        TrackerStage(
+            tracker, TrackerStageConfig(phase="verify", max_steps=60, optim=tracker_optim(0.01, "adam"))
+        ),
         pairs,
         60,
     )

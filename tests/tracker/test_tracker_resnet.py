@@ -1,6 +1,7 @@
 """SiamCAR's architecture (``backbone: resnet50``): ResNet-50's modified layout and shapes, the 127/255/25
 geometry, the input SiamCAR's weights expect, checkpoint loading from a local file (both layouts, the head
-conversions checked against SiamCAR's own outputs, clear errors), and its training schedule."""
+conversions checked against SiamCAR's own outputs, clear errors), and its backbone's training from an epoch
+on (its learning rates: ``test_tracker_optim``)."""
 
 import math
 
@@ -172,24 +173,6 @@ def test_bad_checkpoints_name_the_file_and_key_and_change_nothing(tmp_path):
     assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())
 
 
-def test_siamcars_learning_rate_schedule_and_epoch_lengths():
-    cfg = TrackerStageConfig(epochs=20, pairs_per_epoch=1000, batch_size=80, lr=0.005, schedule="siamcar")
-    assert cfg.steps_per_epoch == 13 and cfg.total_steps == 260
-    lr = lambda epoch: 0.005 * cfg.lr_factor(epoch * cfg.steps_per_epoch)  # noqa: E731
-    # SiamCAR's: warm-up 0.001 · 5^(e/5) for epochs 0-4, then log-spaced 0.005 → 0.0005 over epochs 5-19
-    assert [lr(e) for e in (0, 4)] == pytest.approx([0.001, 0.001 * 5**0.8])
-    assert [lr(e) for e in (5, 12, 19)] == pytest.approx([0.005, 0.005 * 0.1 ** (7 / 14), 0.0005])
-    assert lr(19) == pytest.approx(0.005 * cfg.lr_factor(10_000))  # past the end: the last epoch's
-    assert TrackerStageConfig(schedule="constant").lr_factor(123) == 1.0
-    assert TrackerStageConfig(max_steps=7).total_steps == 7
-    with pytest.raises(ConfigError, match="epochs and pairs_per_epoch go together"):
-        TrackerStageConfig(epochs=3)
-    with pytest.raises(ConfigError, match="count in epochs"):
-        TrackerStageConfig(schedule="siamcar")
-    with pytest.raises(ConfigError, match="schedule must be one of"):
-        TrackerStageConfig(schedule="step")
-
-
 def test_the_backbone_trains_only_from_its_epoch_at_its_scale(tmp_path):
     root = write_tiny_split(tmp_path / "data")
     pairs = TrackingPairs(
@@ -208,7 +191,6 @@ def test_the_backbone_trains_only_from_its_epoch_at_its_scale(tmp_path):
         epochs=2,
         pairs_per_epoch=16,
         batch_size=8,
-        lr=0.01,
         train_backbone=True,
         backbone_from_epoch=1,
         backbone_lr_scale=0.1,
@@ -230,7 +212,7 @@ def test_the_backbone_trains_only_from_its_epoch_at_its_scale(tmp_path):
     assert torch.equal(stem, net.backbone.body.conv1.weight)  # the stem and layer 1 never train
     assert not torch.equal(adjust, net.backbone.adjust[0][0].weight)  # the neck trains from the start
     groups = trainer.optimizers[0].param_groups
-    assert groups[1]["initial_lr"] == pytest.approx(0.1 * groups[0]["initial_lr"])
+    assert groups[1]["base_lr"] == pytest.approx(0.1 * groups[0]["base_lr"])
 
 
 def test_a_stage_starts_from_the_same_network_in_any_process():

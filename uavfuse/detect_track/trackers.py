@@ -32,6 +32,7 @@ import torch
 from omegaconf import DictConfig
 from torch.utils.data import DataLoader
 
+from uavfuse.config import group_config
 from uavfuse.data.datamodule import frame_cache_root
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
@@ -57,8 +58,11 @@ TRACKER_STAGES = ("siamcar", "gaussian", "evidential", "verify")
 
 
 def stage_config(detect_track: DictConfig, name: str) -> TrackerStageConfig:
-    """The ``name`` stage's settings of a ``detect_track`` config node."""
-    return TrackerStageConfig(**{**dict(detect_track[name]), "phase": name})
+    """The ``name`` stage's settings of a ``detect_track`` config node; a ConfigError names the stage."""
+    try:
+        return dataclasses.replace(group_config(detect_track, name, TrackerStageConfig), phase=name)
+    except ConfigError as err:
+        raise ConfigError(f"detect_track.{name}: {err}") from err
 
 
 def check_architecture(detect_track: DictConfig) -> None:

@@ -8,7 +8,7 @@ composes, and ``uavfuse detect`` starts, without importing the training framewor
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from uavfuse.detector.loss import LossConfig
 from uavfuse.errors import ConfigError
@@ -96,26 +96,27 @@ class GateConfig:
 
 
 TRACKER_PHASES = ("siamcar", "gaussian", "evidential", "verify")
-TRACKER_OPTIMIZERS = ("sgd", "adam")
-TRACKER_SCHEDULES = ("cosine", "constant", "siamcar")
-WARMUP_EPOCHS, WARMUP_START, END_LR = 5, 0.2, 0.1  # SiamCAR's: 0.001 → 0.005 over 5 epochs, then → 0.0005
+
+
+def tracker_optim(lr0: float = 1e-2, optimizer: str = "sgd_classic") -> OptimConfig:
+    """A tracker stage's default optimiser: :func:`adamw_cosine`'s recipe (momentum / beta1 0.9, weight
+    decay 1e-4, cosine-annealed to 1 % without warm-up) with ``optimizer``, SGD with classical momentum as
+    the appendix (``adam`` trains the verification head)."""
+    return replace(adamw_cosine(lr0), optimizer=optimizer)
 
 
 @dataclass
 class TrackerStageConfig:
-    """One tracker stage (module docs); ``lr`` is the optimiser's base learning rate; ``epochs`` (with
-    ``pairs_per_epoch``) replaces ``max_steps`` when set."""
+    """One tracker stage (module docs); ``optim`` is its optimiser and schedule (weight decay on every
+    parameter; ``decay: siamcar`` counts in epochs); ``epochs`` (with ``pairs_per_epoch``) replaces
+    ``max_steps`` when set."""
 
     phase: str = "siamcar"
-    optimizer: str = "sgd"
     max_steps: int = 300
     epochs: int | None = None
     pairs_per_epoch: int | None = None
     batch_size: int = 32
-    lr: float = 1e-2
-    schedule: str = "cosine"
-    momentum: float = 0.9
-    weight_decay: float = 1e-4
+    optim: OptimConfig = field(default_factory=tracker_optim)
     train_backbone: bool = False
     backbone_from_epoch: int = 0
     backbone_lr_scale: float = 1.0
@@ -124,26 +125,18 @@ class TrackerStageConfig:
     def __post_init__(self) -> None:
         if self.phase not in TRACKER_PHASES:
             raise ConfigError(f"tracker stage phase must be one of {TRACKER_PHASES}, got {self.phase!r}")
-        if self.optimizer not in TRACKER_OPTIMIZERS:
+        if self.max_steps < 1 or self.batch_size < 1 or not 0 <= self.kl_anneal_fraction <= 1:
             raise ConfigError(
-                f"tracker stage optimizer must be one of {TRACKER_OPTIMIZERS}, got {self.optimizer!r}"
-            )
-        if self.schedule not in TRACKER_SCHEDULES:
-            raise ConfigError(
-                f"tracker stage schedule must be one of {TRACKER_SCHEDULES}, got {self.schedule!r}"
-            )
-        if self.max_steps < 1 or self.batch_size < 1 or self.lr <= 0 or not 0 <= self.kl_anneal_fraction <= 1:
-            raise ConfigError(
-                f"tracker stage: max_steps, batch_size >= 1, lr > 0, kl_anneal_fraction in [0, 1]; got {self}"
+                f"tracker stage: max_steps, batch_size >= 1, kl_anneal_fraction in [0, 1]; got {self}"
             )
         if (self.epochs is None) != (self.pairs_per_epoch is None) or (self.epochs or 1) < 1:
             raise ConfigError(
                 f"tracker stage {self.phase}: epochs and pairs_per_epoch go together (both >= 1), got "
                 f"{self.epochs} and {self.pairs_per_epoch}"
             )
-        if self.epochs is None and (self.schedule == "siamcar" or self.backbone_from_epoch):
+        if self.epochs is None and (self.optim.decay == "siamcar" or self.backbone_from_epoch):
             raise ConfigError(
-                f"tracker stage {self.phase}: schedule=siamcar and backbone_from_epoch count in epochs; "
+                f"tracker stage {self.phase}: optim.decay=siamcar and backbone_from_epoch count in epochs; "
                 "set epochs and pairs_per_epoch"
             )
         if self.backbone_lr_scale <= 0 or self.backbone_from_epoch < 0:
@@ -158,13 +151,3 @@ class TrackerStageConfig:
     def total_steps(self) -> int:
         """Optimiser steps of the whole stage."""
         return self.max_steps if self.epochs is None else self.epochs * self.steps_per_epoch
-
-    def lr_factor(self, step: int) -> float:
-        """The learning rate at ``step`` over ``lr`` under the ``constant`` and ``siamcar`` schedules."""
-        if self.schedule == "constant":
-            return 1.0
-        epoch = min(step // self.steps_per_epoch, self.epochs - 1)
-        if epoch < WARMUP_EPOCHS:
-            return WARMUP_START ** (1 - epoch / WARMUP_EPOCHS)
-        decay = self.epochs - WARMUP_EPOCHS
-        return END_LR ** ((epoch - WARMUP_EPOCHS) / (decay - 1)) if decay > 1 else 1.0

@@ -16,12 +16,17 @@ One LightningModule, four phases (``TrackerStageConfig.phase``), each trained on
   positive (the true box's crop in the search image) and one negative (a drifted box's) per pair, the
   template's crop being the template image itself (it is the box's context crop), KL annealed as above.
 
-Frozen parts keep batch norm in eval mode. Optimiser: SGD (momentum 0.9, weight decay 1e-4 as the
-appendix) or Adam (``optimizer: adam``; the small verification head trains reliably with it, SGD's
-ReLU evidence often dies). Length: ``max_steps``, or ``epochs`` of ``pairs_per_epoch`` pairs each.
-Learning rate (``schedule``): ``cosine`` — annealed to 1 % over the steps (torch's ``CosineAnnealingLR``);
-``constant``; ``siamcar`` — SiamCAR's, per epoch: a geometric warm-up from lr / 5 over the first 5 epochs,
-then log-spaced from lr down to lr / 10 (its 0.001 → 0.005, then 0.005 → 0.0005).
+Frozen parts keep batch norm in eval mode. Optimiser and learning rate: ``optim``, an
+:class:`~uavfuse.stages.common.OptimConfig` applied per optimizer step as the detector stages do
+(:class:`~uavfuse.stages.common.StepSchedule`), over two groups — the phase's modules at ``lr0``, the
+backbone layers at ``lr0 * backbone_lr_scale`` — both with ``weight_decay`` on every parameter. By default
+(:func:`~uavfuse.stages.configs.tracker_optim`) SGD with classical momentum (``sgd_classic``, momentum 0.9,
+weight decay 1e-4 as the appendix; ``adam`` for the verification head, which trains reliably with it,
+SGD's ReLU evidence often dying), cosine-annealed to 1 % (``lrf``) over the steps without warm-up
+(``optim.warmup_*`` would ramp both groups from 0); ``decay: constant``, or ``siamcar`` — SiamCAR's, per
+epoch: a geometric warm-up from lr / 5 over the first 5 epochs, then log-spaced from lr down to
+``lr * lrf`` (SiamCAR's 0.001 → 0.005, then 0.005 → 0.0005 with ``lrf`` 0.1). Length: ``max_steps``, or
+``epochs`` of ``pairs_per_epoch`` pairs each.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from torch import Tensor, nn
 from uavfuse.data.stream import normalise_images
 from uavfuse.errors import ConfigError
 from uavfuse.evidential import edl_loss
+from uavfuse.stages.common import StepSchedule, build_optimizer, warmup_steps
 from uavfuse.stages.configs import TrackerStageConfig
 from uavfuse.tracker.loss import (
     BACKGROUND,
@@ -66,6 +72,8 @@ class TrackerStage(L.LightningModule):
         self.tracker, self.cfg = tracker, cfg
         self.heads, self.backbone_layers = trainable(tracker, cfg)
         self.backbone_step = cfg.backbone_from_epoch * cfg.steps_per_epoch
+        warm = warmup_steps(cfg.optim, cfg.steps_per_epoch, cfg.total_steps)
+        self.schedule = StepSchedule(cfg.optim, cfg.total_steps, warm, cfg.steps_per_epoch)
         tracker.requires_grad_(False)
         for module in self.heads:
             module.requires_grad_(True)
@@ -83,6 +91,7 @@ class TrackerStage(L.LightningModule):
     def on_train_batch_start(self, batch, batch_idx: int) -> None:
         if self.backbone_layers and self.global_step == self.backbone_step:
             self._set_modes()  # the backbone starts training at this step
+        self.schedule.apply(self.trainer.optimizers[0], self.global_step)
 
     def kl_weight(self) -> float:
         span = self.cfg.kl_anneal_fraction * self.cfg.total_steps
@@ -121,22 +130,20 @@ class TrackerStage(L.LightningModule):
         labels = torch.cat([torch.full_like(box[:, 0], UAV), torch.full_like(box[:, 0], BACKGROUND)]).long()
         return edl_loss(evidence.float(), labels, kl_weight=self.kl_weight())
 
-    def configure_optimizers(self):
-        cfg = self.cfg
-        groups = [{"params": [p for module in self.heads for p in module.parameters()], "lr": cfg.lr}]
-        if self.backbone_layers:  # frozen until backbone_step: no gradient, so the optimiser skips them
-            layers = [p for module in self.backbone_layers for p in module.parameters()]
-            groups.append({"params": layers, "lr": cfg.lr * cfg.backbone_lr_scale})
-        if cfg.optimizer == "sgd":
-            optimizer = torch.optim.SGD(
-                groups, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay
-            )
-        else:
-            optimizer = torch.optim.Adam(groups, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        if cfg.schedule == "cosine":
-            schedule = torch.optim.lr_scheduler.CosineAnnealingLR(
-                optimizer, T_max=cfg.total_steps, eta_min=cfg.lr * 0.01
-            )
-        else:
-            schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, cfg.lr_factor)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": schedule, "interval": "step"}}
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        """``optim``'s optimiser over the phase's modules and, when they train, the backbone layers (frozen
+        until ``backbone_step``: no gradient, so the optimiser skips them), each group at its ``base_lr``."""
+        lr0, weight_decay = self.cfg.optim.lr0, self.cfg.optim.weight_decay
+        parts = [(self.heads, lr0)]
+        if self.backbone_layers:
+            parts.append((self.backbone_layers, lr0 * self.cfg.backbone_lr_scale))
+        groups = [
+            {
+                "params": [p for m in modules for p in m.parameters()],
+                "lr": lr,
+                "base_lr": lr,
+                "weight_decay": weight_decay,
+            }
+            for modules, lr in parts
+        ]
+        return build_optimizer(groups, self.cfg.optim)
