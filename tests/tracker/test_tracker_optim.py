@@ -16,10 +16,10 @@ import pytest
 import torch
 from study_factory import compose_study
 
-from uavfuse.detect_track.trackers import stage_config
 from uavfuse.errors import ConfigError
 from uavfuse.stages.common import OptimConfig
 from uavfuse.stages.tracker import TrackerStage, TrackerStageConfig
+from uavfuse.studies.detect_track.trackers import stage_config
 from uavfuse.tracker.model import siamcar_tracker
 
 COSINE = 1e-12  # relative tolerance against torch's recursive cosine
