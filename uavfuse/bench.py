@@ -61,6 +61,7 @@ from uavfuse.fusion.methods import (
     FUSION_ORDER,
     METHODS,
     STREAM_METHODS,
+    Method,
     StreamOutputs,
     decide,
     method_modalities,
@@ -250,7 +251,7 @@ class StreamingPipeline:
         }
         laps[3] = clock.lap()
         streams = {m: as_stream_outputs(d) for m, d in detections.items()}
-        decide(method, streams, lam=self.lam, encoding=self.encoding, gate=self.gate).emitted(self.theta)
+        decide(Method(method, self.lam, self.encoding), streams, gate=self.gate).emitted(self.theta)
         laps[4] = clock.lap()
         return laps
 
