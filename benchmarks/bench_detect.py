@@ -11,8 +11,8 @@ machine in this process:
 
 - ``model``: the bench's ``forward`` stage for ``dbf`` in latency mode (batch 1, both networks, batch norm
   folded; :func:`uavfuse.bench.run_bench`), median over ``--bench-repeats`` iterations;
-- ``bench e2e``: the bench's whole batch-1 iteration (decode, letterbox, forward, selection, fusion), no
-  overlap between stages;
+- ``bench e2e``: the bench's whole batch-1 iteration (detect's steps: decode and letterbox, preprocess,
+  forward, record columns, fusion), no overlap between stages;
 - ``detect``: :func:`uavfuse.streaming.run.run_detect` on the pair at batch 1 (decoding in a reader
   thread, drawing and writing in a writer thread), with and without ``annotated.mp4``; median of
   ``--repeats`` runs.
@@ -32,7 +32,7 @@ import cv2
 import torch
 from hydra import compose, initialize_config_dir
 
-from uavfuse.bench import cycle_frames, run_bench
+from uavfuse.bench import cycle_batches, open_sources, run_bench
 from uavfuse.config import register_configs, stream_cfg
 from uavfuse.data import AntiUAVDataset
 from uavfuse.data.stream import resolve_img_size
@@ -61,20 +61,26 @@ def study_networks(study, seed: int) -> tuple[dict[str, YOLOv5], str]:
         return nets, f"random, architecture of study {study.study} (no trained study found)"
 
 
-def write_pair(dataset: AntiUAVDataset, frames: int, folder: Path) -> dict[str, Path]:
-    """A video pair of ``frames`` paired frames from the split's sequences, in order."""
+def write_pair(
+    detector: StreamingDetector, dataset: AntiUAVDataset, frames: int, folder: Path
+) -> dict[str, Path]:
+    """A video pair of ``frames`` paired frames from the split's sequences, in order, read as the bench
+    reads them."""
     fps = dataset[0].track("infrared").stream.fps or 25.0
-    paths = {}
-    for m in MODALITIES:
-        source = cycle_frames(dataset, m)
-        first = next(source)
-        paths[m] = folder / f"{m}.mp4"
-        writer = cv2.VideoWriter(str(paths[m]), cv2.VideoWriter_fourcc(*"mp4v"), fps, first.shape[1::-1])
-        writer.write(cv2.cvtColor(first, cv2.COLOR_RGB2BGR))
-        for _ in range(frames - 1):
-            writer.write(cv2.cvtColor(next(source), cv2.COLOR_RGB2BGR))
+    batches = cycle_batches(detector, open_sources(dataset, MODALITIES), MODALITIES, 1)
+    paths = {m: folder / f"{m}.mp4" for m in MODALITIES}
+    writers = {}
+    for _ in range(frames):
+        originals = next(batches)[1].originals
+        for m in MODALITIES:
+            frame = originals[m][0]
+            if m not in writers:
+                fourcc = cv2.VideoWriter_fourcc(*"mp4v")
+                writers[m] = cv2.VideoWriter(str(paths[m]), fourcc, fps, frame.shape[1::-1])
+            writers[m].write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
+    batches.close()
+    for writer in writers.values():
         writer.release()
-        source.close()
     return paths
 
 
@@ -109,12 +115,12 @@ def main() -> None:
     model_ms = float(stages.set_index("stage").at["forward", "ms_per_frame"])
     bench_ms = float(bench.table.at["dbf", "ms_latency"])
 
+    detector = StreamingDetector(
+        models, sizes, conf_thres=float(study.model.conf_thres), device=torch.device("cpu")
+    )
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        source = open_videos(write_pair(dataset, args.frames, folder))
-        detector = StreamingDetector(
-            models, sizes, conf_thres=float(study.model.conf_thres), device=torch.device("cpu")
-        )
+        source = open_videos(write_pair(detector, dataset, args.frames, folder))
         rule = Rule("dbf", 0.5)
         run_detect(source, detector, rule, folder / "warmup", video=False, progress=False)
         timings = {}

@@ -1,5 +1,5 @@
-"""The efficiency benchmark: params / GFLOPs bookkeeping, the device fusion path, timing summaries,
-an end-to-end run on a tiny mp4 dataset and its MLflow run."""
+"""The efficiency benchmark: params / GFLOPs bookkeeping, timing summaries, the stages it times being
+``detect``'s frame → decision code, an end-to-end run on a tiny mp4 dataset and its MLflow run."""
 
 from __future__ import annotations
 
@@ -12,26 +12,28 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from detector_factory import varied_model
 from mlflow.tracking import MlflowClient
 
 from uavfuse.bench import (
     MODES,
     STAGES,
     TABLE_COLUMNS,
-    as_stream_outputs,
-    cycle_frames,
+    cycle_batches,
     describe_hw,
     dual_stream_ratios,
     measure_models,
+    open_sources,
     run_bench,
     summarise_timings,
+    time_iteration,
 )
 from uavfuse.data import AntiUAVDataset
 from uavfuse.detector import YOLOv5, count_parameters, flops
-from uavfuse.detector.postprocess import FrameDetections
-from uavfuse.errors import ConfigError
+from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evidential import GateMLP
-from uavfuse.fusion.methods import METHODS, decide
+from uavfuse.fusion.methods import METHODS, required_modalities
+from uavfuse.streaming.pipeline import Rule, StreamingDetector
 from uavfuse.study.mlflow_runs import ensure_experiment, log_bench, start_run
 
 SIZES = {"infrared": (80, 64), "visible": (96, 64)}  # (W, H) of the tiny videos
@@ -96,46 +98,6 @@ def test_describe_hw_puts_ir_first():
     assert describe_hw({"visible": (640, 640), "infrared": (512, 640)}) == "IR 512x640, RGB 640x640"
 
 
-# --- the bench's fusion is the evaluation's --------------------------------------------------------
-def random_detections(rng: np.random.Generator, n: int) -> FrameDetections:
-    detected = rng.random(n) < 0.7
-    evidence = np.where(detected[:, None], rng.gamma(1.5, 4.0, (n, 2)), 0.0)
-    strength = evidence.sum(1) + 2
-    box = np.where(detected[:, None], rng.uniform(5, 50, (n, 4)), np.nan)
-    t = lambda a: torch.as_tensor(a, dtype=torch.float64)  # noqa: E731
-    return FrameDetections(
-        detected=torch.as_tensor(detected),
-        box_xywh=t(box),
-        objectness=t(np.where(detected, rng.uniform(0.25, 1, n), 0.0)),
-        confidence=t(np.zeros(n)),
-        evidence=t(evidence),
-        belief=t(evidence / strength[:, None]),
-        uncertainty=t(2 / strength),
-        sigma2=t(np.where(detected, rng.choice([0.01, 0.02, 0.05], n), np.inf)),  # ties on purpose
-        var_xywh=t(np.full((n, 4), np.nan)),
-    )
-
-
-def test_detections_enter_the_evaluations_fusion_code():
-    rng = np.random.default_rng(7)
-    dets = {"infrared": random_detections(rng, 50), "visible": random_detections(rng, 50)}
-    streams = {m: as_stream_outputs(d) for m, d in dets.items()}
-    assert (
-        streams["visible"].box is dets["visible"].box_xywh
-        and streams["infrared"].sigma2 is dets["infrared"].sigma2
-    )
-    torch.manual_seed(3)
-    decisions = decide("dbf", streams, lam=2.0, encoding="objectness")
-    assert decisions.modalities == ("visible", "infrared") and (decisions.source == -1).any()
-    emitted = decisions.emitted(0.6)
-    assert emitted.any() and not emitted.all()
-    with pytest.raises(ConfigError, match="gate"):
-        decide("gated", streams)
-    with pytest.raises(ConfigError, match="visible"):
-        decide("abf", {"infrared": streams["infrared"]})
-    assert decide("ir", {"infrared": streams["infrared"]}).modalities == ("infrared",)
-
-
 # --- timing summaries (hand-computed) -----------------------------------------------------------------------
 def test_summarise_timings_by_hand():
     seconds = np.array([[1, 0, 2, 0, 1], [2, 1, 3, 1, 1], [1, 1, 1, 1, 0]], dtype=float)  # totals 4, 8, 4
@@ -161,15 +123,59 @@ def data_root(tmp_path_factory) -> Path:
     return write_mp4_split(tmp_path_factory.mktemp("bench") / "data")
 
 
-def test_cycle_frames_wraps_over_the_sequences(data_root):
+# --- the stages timed are detect's frame → decision code ---------------------------------------------------
+MODALITIES = ("visible", "infrared")
+OUTPUT_ARRAYS = ("belief", "uncertainty", "gate_signal", "score", "source", "box", "sigma2")
+
+
+@pytest.fixture(scope="module")
+def streaming():
+    """detect's detector: a network per stream whose opinions vary from frame to frame."""
+    models = {m: varied_model() for m in MODALITIES}
+    return StreamingDetector(
+        models, {m: tuple(IMG_SIZE[m]) for m in MODALITIES}, conf_thres=0.25, device=torch.device("cpu")
+    )
+
+
+def test_cycle_batches_reads_full_batches_of_the_sequences_in_turn(data_root, streaming):
     dataset = AntiUAVDataset(data_root, "test")
-    expected = [f for seq in dataset for f in seq.frames("visible", 0, seq.num_frames)]
-    source = cycle_frames(dataset, "visible")
-    got = [next(source) for _ in range(2 * FRAMES + 3)]
-    source.close()
-    assert len(expected) == 2 * FRAMES and got[0].shape == (64, 96, 3)
-    for frame, want in zip(got, expected + expected[:3], strict=True):
+    sources = open_sources(dataset, MODALITIES)
+    batches = cycle_batches(streaming, sources, ("infrared",), 3)  # 4 frames a sequence: one full batch
+    got = [next(batches) for _ in range(3)]
+    batches.close()
+    assert [name for name, _ in got] == ["seq_a", "seq_b", "seq_a"]
+    expected = list(dataset["seq_b"].frames("infrared", 0, 3))
+    for _, batch in got:
+        assert batch.frames.tolist() == [0, 1, 2] and set(batch.images) == {"infrared"}
+        assert batch.images["infrared"].shape == (3, 3, *IMG_SIZE["infrared"])
+    for frame, want in zip(got[1][1].originals["infrared"], expected, strict=True):
         np.testing.assert_array_equal(frame, want)
+    with pytest.raises(DatasetError, match="no sequence has 5 paired frames"):
+        next(cycle_batches(streaming, sources, MODALITIES, 5))
+
+
+@pytest.mark.parametrize("method", ["dbf", "ir", "gated"])
+def test_the_bench_stages_decide_what_detect_decides_on_the_same_frames(data_root, streaming, method):
+    sources = open_sources(AntiUAVDataset(data_root, "test"), MODALITIES)
+    torch.manual_seed(0)
+    rule = Rule(method, 0.5, lam=0.5, encoding="objectness", gate=GateMLP().eval())
+    signal = np.concatenate([d.out.gate_signal for s in sources for d in streaming.decide(s, rule, 2)])
+    rule = Rule(method, float(np.median(signal)), lam=0.5, encoding="objectness", gate=rule.gate)
+    detected = [d for s in sources for d in streaming.decide(s, rule, 2)]  # detect's loop, both streams read
+    streams = required_modalities(method, MODALITIES)
+    batches = cycle_batches(streaming, sources, streams, 2)
+    with torch.inference_mode():
+        timed = [time_iteration(streaming, batches, rule) for _ in range(len(detected) + 1)]
+    batches.close()
+    for (laps, got), want in zip(timed, [*detected, detected[0]], strict=True):
+        assert laps.shape == (len(STAGES),) and set(got.paired.streams) == set(streams)
+        np.testing.assert_array_equal(got.paired.frame, want.paired.frame)
+        assert got.out.modalities == want.out.modalities
+        for name in OUTPUT_ARRAYS:
+            np.testing.assert_array_equal(getattr(got.out, name), getattr(want.out, name))
+        np.testing.assert_array_equal(got.emitted, want.emitted)
+    emitted = np.concatenate([d.emitted for d in detected])
+    assert emitted.any() and not emitted.all()
 
 
 @pytest.fixture(scope="module")

@@ -7,22 +7,33 @@ the streams; for ``gated`` the gate MLP's two linear layers are added, counted t
 frame for 4→16→1). The fusion operators, DMS selection and the output gate are elementwise work of a few
 tens of FLOPs per frame; like batch norm and activations in ``flops`` they are not counted (≈ 0 GFLOPs).
 
-**End-to-end FPS.** One *iteration* processes one frame (batch-1 latency, frame by frame as a streaming system
-would) or ``batch_size`` frames per stream (batched throughput) through the stages of :data:`STAGES`:
-``decode`` (the next frame(s) of each stream the method needs, decoded from the dataset's videos by
-``Sequence.frames``, cycling through the split's sequences in order, each stream on its own reader, so paired
-alignment is not kept, which does not change the cost), ``preprocess`` (letterbox to the stream's input size,
-copy to the device, ImageNet normalisation there, channels-last), ``forward`` (one network per stream, batch
-norm folded into its convolutions, channels-last as in record inference, float32, optionally bf16 autocast),
-``postprocess`` (``select_detection``: the selected detection, box and variances mapped back to original
-pixels) and ``fusion``
-(:func:`uavfuse.fusion.methods.decide`, the code the evaluation runs: the streams' opinions, the method's
-operator, DMS selection and the output gate, vectorised in torch over the batch on the device). Everything
-runs under ``torch.inference_mode``; on CUDA each stage boundary calls ``torch.cuda.synchronize`` before the
-clock (``time.perf_counter``) is read. Every method first runs ``warmup`` untimed iterations per mode; then
-``repeats`` timed iterations run round-robin over the methods, so all methods see the same machine state. Per
-method and mode the median iteration time gives ``fps = frames per iteration / median time``; per-stage costs
-are medians too.
+**End-to-end FPS.** The frames → decision code timed is ``uavfuse detect``'s:
+:class:`uavfuse.streaming.pipeline.StreamingDetector`'s steps, whose composition is its ``decide_batch``. One
+*iteration* takes one paired frame (batch-1 latency, frame by frame as a streaming system would) or
+``batch_size`` paired frames (batched throughput) of the streams the method needs (``required_modalities``:
+one network for ``ir`` / ``rgb``) through the stages of :data:`STAGES`:
+
+- ``decode``: the next batch from ``StreamingDetector.read`` (``uavfuse.streaming.reader``: each stream's
+  frames decoded, letterboxed to its network input, batched as uint8), on the split's sequences opened as
+  ``detect`` opens a sequence folder (``open_sequence``), cycling through them in order, each method on its
+  own reader (so every method sees the same frames); each sequence is read up to a whole number of
+  batches, so every batch is full. ``detect`` reads in a thread ahead of the detector; here the reader
+  runs in the timing thread, so that decoding is timed and overlaps nothing;
+- ``preprocess``: the uint8 images copied to the device, ImageNet-normalised there, channels last;
+- ``forward``: one network per stream, batch norm folded into its convolutions, float32, optionally under
+  bf16 autocast;
+- ``postprocess``: each stream's record columns (``output_records``: the selected detection, box and
+  variances mapped back to original pixels, as numpy arrays on the host);
+- ``fusion``: ``StreamingDetector.fuse``: the live pairing, the method
+  (:func:`uavfuse.fusion.methods.apply_method`, the code the evaluation runs, on the host) and its output
+  gate at θ_cls = ``theta``. ``detect``'s per-frame conflict and Acc counts are outputs of the command,
+  not part of the decision, and are not timed.
+
+Everything runs under ``torch.inference_mode``; on CUDA each stage boundary calls ``torch.cuda.synchronize``
+before the clock (``time.perf_counter``) is read. Every method first runs ``warmup`` untimed iterations per
+mode; then ``repeats`` timed iterations run round-robin over the methods, so all methods see the same machine
+state. Per method and mode the median iteration time gives ``fps = frames per iteration / median time``;
+per-stage costs are medians too.
 
 **Summary scalars** (batch-1 latency mode, from the same run): ``dual_single_ratio`` = dual-stream time per
 frame ÷ (IR time + RGB time per frame) and ``dual_slowest_ratio`` = dual ÷ the slower single stream, the
@@ -37,36 +48,36 @@ from __future__ import annotations
 
 import copy
 import time
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import torch
-from torch import Tensor, nn
+from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from uavfuse.data.dataset import AntiUAVDataset, check_modality
+from uavfuse.data.dataset import AntiUAVDataset, PairingWarning
 from uavfuse.data.layout import SHORT_NAMES
-from uavfuse.data.letterbox import letterbox
-from uavfuse.data.stream import normalise_images, resolve_img_size, to_image_tensor
-from uavfuse.detector import YOLOv5, count_parameters, flops, inference_copy, resolve_device, select_detection
+from uavfuse.data.stream import resolve_img_size
+from uavfuse.detector import YOLOv5, count_parameters, flops, resolve_device
 from uavfuse.detector.model import NETWORK_STRIDE
-from uavfuse.detector.postprocess import FrameDetections
 from uavfuse.errors import ConfigError, DatasetError
 from uavfuse.evidential import GateMLP
 from uavfuse.fusion.methods import (
     FUSION_ORDER,
     METHODS,
     STREAM_METHODS,
-    StreamOutputs,
-    decide,
     method_modalities,
     required_modalities,
 )
+from uavfuse.streaming.inputs import PairedInput, open_sequence
+from uavfuse.streaming.pipeline import Fused, Rule, StreamingDetector
+from uavfuse.streaming.reader import PairedBatch
 
 STAGES = ("decode", "preprocess", "forward", "postprocess", "fusion")
 MODES = ("latency", "throughput")
@@ -145,51 +156,40 @@ def measure_models(
     return pd.DataFrame.from_dict(rows, orient="index")[["params", "gflops", "input_hw"]]
 
 
-# --- fusion on the device ---------------------------------------------------------------------------------
-def as_stream_outputs(detections: FrameDetections) -> StreamOutputs:
-    """A stream's selected detections (``select_detection``) as the fusion's per-frame inputs."""
-    d = detections
-    return StreamOutputs(d.detected, d.box_xywh, d.objectness, d.belief, d.uncertainty, d.sigma2)
+# --- the streaming loop, stage by stage --------------------------------------------------------------------
+def open_sources(dataset: AntiUAVDataset, streams: Sequence[str]) -> list[PairedInput]:
+    """Every sequence of ``dataset`` as ``detect`` opens a sequence folder (``open_sequence``; pairing
+    warnings silenced: the paired range is read either way); a sequence without one of ``streams`` is a
+    DatasetError."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PairingWarning)
+        sources = [open_sequence(seq.path) for seq in dataset]
+    for seq, source in zip(dataset, sources, strict=True):
+        lacking = [m for m in streams if m not in source.streams]
+        if lacking:
+            raise DatasetError(f"{seq.path}: no {' or '.join(lacking)} stream to decode")
+    return sources
 
 
-# --- frames in, network inputs out ------------------------------------------------------------------------
-def cycle_frames(dataset: AntiUAVDataset, modality: str) -> Iterator[np.ndarray]:
-    """Endless H×W×3 uint8 RGB frames of ``modality``: every sequence's paired range ``0 … num_frames − 1``
-    in dataset order, decoded lazily (``Sequence.frames``), starting over after the last sequence."""
-    check_modality(modality)
+def cycle_batches(
+    detector: StreamingDetector, sources: Sequence[PairedInput], streams: Sequence[str], batch_size: int
+) -> Iterator[tuple[str, PairedBatch]]:
+    """Endless ``(sequence name, batch)`` of ``batch_size`` paired frames of ``streams``, read by
+    ``detector.read`` from each source in turn, starting over after the last: each source's frames up to
+    a whole number of batches, so every batch is full."""
+    if all(source.num_frames < batch_size for source in sources):
+        raise DatasetError(f"no sequence has {batch_size} paired frames to decode")
     while True:
-        count = 0
-        for seq in dataset:
-            for frame in seq.frames(modality, 0, seq.num_frames):
-                count += 1
-                yield frame
-        if count == 0:
-            raise DatasetError(f"{dataset.root / dataset.split}: no {modality} frames to decode")
+        for source in sources:
+            whole = replace(source, num_frames=source.num_frames - source.num_frames % batch_size)
+            reader = detector.read(whole, batch_size, streams)
+            try:
+                for batch in reader:
+                    yield source.name, batch
+            finally:
+                reader.close()
 
 
-class NetworkInputs(NamedTuple):
-    """A preprocessed batch on the device: images float32 [B, 3, H, W]; ratio, pad float32 [B, 2] from
-    ``letterbox``; orig_shape (H, W) of the frames when they all share one (the box clip), else None."""
-
-    images: Tensor
-    ratio: Tensor
-    pad: Tensor
-    orig_shape: tuple[int, int] | None
-
-
-def preprocess(frames: Sequence[np.ndarray], hw: tuple[int, int], device: torch.device) -> NetworkInputs:
-    """Letterbox each H×W×3 uint8 RGB frame to ``hw`` = (H, W), move it to ``device`` and normalise it
-    there (ImageNet), channels last, as record inference does."""
-    boxed = [letterbox(frame, hw, auto=False) for frame in frames]
-    images = normalise_images(to_image_tensor(np.stack([b[0] for b in boxed])).to(device))
-    images = images.contiguous(memory_format=torch.channels_last)  # the layout record inference feeds
-    ratio = torch.tensor([b[1] for b in boxed], dtype=torch.float32, device=device)
-    pad = torch.tensor([b[2] for b in boxed], dtype=torch.float32, device=device)
-    shapes = {frame.shape[:2] for frame in frames}
-    return NetworkInputs(images, ratio, pad, shapes.pop() if len(shapes) == 1 else None)
-
-
-# --- timing -----------------------------------------------------------------------------------------------
 class _Clock:
     """Seconds since the previous reading, synchronising CUDA first so queued kernels are counted."""
 
@@ -209,63 +209,58 @@ class _Clock:
         return elapsed
 
 
-@dataclass
-class StreamingPipeline:
-    """Decode → preprocess → forward → post-process → fuse, per method; see the module docs."""
+def time_iteration(
+    detector: StreamingDetector, batches: Iterator[tuple[str, PairedBatch]], rule: Rule, bf16: bool = False
+) -> tuple[np.ndarray, Fused]:
+    """The next batch of ``batches`` through ``detector``'s steps under ``rule``: seconds per stage
+    (:data:`STAGES`) float64 [5], and the batch fused (what ``decide_batch`` decides on it)."""
+    laps = np.empty(len(STAGES))
+    amp = torch.autocast(detector.device.type, dtype=torch.bfloat16) if bf16 else nullcontext()
+    clock = _Clock(detector.device)
+    name, batch = next(batches)
+    laps[0] = clock.lap()
+    images = detector.preprocess(batch)
+    laps[1] = clock.lap()
+    with amp:
+        outputs = detector.forward(images)
+    laps[2] = clock.lap()
+    records = detector.postprocess(batch, outputs)
+    laps[3] = clock.lap()
+    fused = detector.fuse(name, records, rule)
+    laps[4] = clock.lap()
+    return laps, fused
 
-    models: Mapping[str, YOLOv5]
-    hw: Mapping[str, tuple[int, int]]
-    sources: Mapping[str, Iterator[np.ndarray]]
-    device: torch.device
-    gate: nn.Module | None = None
-    lam: float = 1.0
-    encoding: str = "vacuous"
-    theta: float = 0.5
-    conf_thres: float = 0.25
-    bf16: bool = False
 
-    def iteration(self, method: str, batch: int) -> np.ndarray:
-        """``batch`` frames per stream through ``method`` once: seconds per stage (:data:`STAGES`) [5]."""
-        streams = required_modalities(method, tuple(self.models))
-        laps = np.empty(len(STAGES))
-        amp = torch.autocast(self.device.type, dtype=torch.bfloat16) if self.bf16 else nullcontext()
-        clock = _Clock(self.device)
-        frames = {m: [next(self.sources[m]) for _ in range(batch)] for m in streams}
-        laps[0] = clock.lap()
-        inputs = {m: preprocess(frames[m], self.hw[m], self.device) for m in streams}
-        laps[1] = clock.lap()
-        with amp:
-            outputs = {m: self.models[m](inputs[m].images) for m in streams}
-        laps[2] = clock.lap()
-        detections = {
-            m: select_detection(
-                outputs[m],
-                self.models[m],
-                conf_thres=self.conf_thres,
-                ratio=inputs[m].ratio,
-                pad=inputs[m].pad,
-                orig_shape=inputs[m].orig_shape,
-            )
-            for m in streams
-        }
-        laps[3] = clock.lap()
-        streams = {m: as_stream_outputs(d) for m, d in detections.items()}
-        decide(method, streams, lam=self.lam, encoding=self.encoding, gate=self.gate).emitted(self.theta)
-        laps[4] = clock.lap()
-        return laps
-
-    def measure(self, methods: Sequence[str], batch: int, warmup: int, repeats: int) -> dict[str, np.ndarray]:
-        """``warmup`` untimed iterations per method, then ``repeats`` timed ones round-robin over ``methods``:
-        ``{method: seconds float64[repeats, len(STAGES)]}``."""
+def measure(
+    detector: StreamingDetector,
+    sources: Sequence[PairedInput],
+    rules: Mapping[str, Rule],
+    batch_size: int,
+    warmup: int,
+    repeats: int,
+    bf16: bool = False,
+) -> dict[str, np.ndarray]:
+    """``warmup`` untimed iterations per method (the keys of ``rules``), then ``repeats`` timed ones
+    round-robin over the methods, each method on its own reader of only the streams it needs (so every
+    method sees the same frames): ``{method: seconds float64[repeats, len(STAGES)]}``."""
+    streams = tuple(detector.models)
+    readers = {
+        method: cycle_batches(detector, sources, required_modalities(method, streams), batch_size)
+        for method in rules
+    }
+    try:
         with torch.inference_mode():
-            for method in methods:
+            for method, rule in rules.items():
                 for _ in range(warmup):
-                    self.iteration(method, batch)
-            timings = {method: np.empty((repeats, len(STAGES))) for method in methods}
+                    time_iteration(detector, readers[method], rule, bf16)
+            timings = {method: np.empty((repeats, len(STAGES))) for method in rules}
             for r in range(repeats):
-                for method in methods:
-                    timings[method][r] = self.iteration(method, batch)
-        return timings
+                for method, rule in rules.items():
+                    timings[method][r] = time_iteration(detector, readers[method], rule, bf16)[0]
+    finally:
+        for reader in readers.values():
+            reader.close()
+    return timings
 
 
 def summarise_timings(timings: Mapping[str, np.ndarray], frames_per_iteration: int) -> pd.DataFrame:
@@ -405,39 +400,24 @@ def run_bench(
         if h % NETWORK_STRIDE or w % NETWORK_STRIDE:
             raise ConfigError(f"img_size of {m} must be multiples of {NETWORK_STRIDE} (H, W), got {(h, w)}")
     nets = {m: _model(models[m], m) for m in needed}
-    gate_net = GateMLP() if gate is None else copy.deepcopy(gate)
+    gate_net = (GateMLP() if gate is None else copy.deepcopy(gate)).cpu().eval()  # fusion runs on the host
     efficiency = measure_models(nets, hw, gate=gate_net, methods=methods)
 
     threads = None if threads is None else _positive_int("threads", threads, 1)
-    dataset = AntiUAVDataset(root, split)
-    sources = {m: cycle_frames(dataset, m) for m in needed}
-    pipeline = StreamingPipeline(
-        models={m: inference_copy(net).to(dev, memory_format=torch.channels_last) for m, net in nets.items()},
-        hw=hw,
-        sources=sources,
-        device=dev,
-        gate=gate_net.to(dev).eval(),
-        lam=lam,
-        encoding=encoding,
-        theta=theta,
-        conf_thres=conf_thres,
-        bf16=bf16,
-    )
+    sources = open_sources(AntiUAVDataset(root, split), needed)
+    detector = StreamingDetector(nets, hw, conf_thres=conf_thres, device=dev, copy=False)
+    rules = {method: Rule(method, theta, lam, encoding, gate_net) for method in methods}
     previous_threads = torch.get_num_threads()
     try:
         if threads is not None:
             torch.set_num_threads(threads)
         used_threads = torch.get_num_threads()
         summary = {
-            "latency": summarise_timings(pipeline.measure(methods, 1, warmup, repeats), 1),
-            "throughput": summarise_timings(
-                pipeline.measure(methods, batch_size, warmup, repeats), batch_size
-            ),
+            mode: summarise_timings(measure(detector, sources, rules, batch, warmup, repeats, bf16), batch)
+            for mode, batch in zip(MODES, (1, batch_size), strict=True)
         }
     finally:
         torch.set_num_threads(previous_threads)
-        for source in sources.values():
-            source.close()
 
     table = efficiency.copy()
     for mode, s in summary.items():

@@ -72,6 +72,7 @@ from uavfuse.detector.postprocess import (  # noqa: E402
     nms,
     postprocess,
     select_detection,
+    select_frames,
     sigma2_from_variances,
 )
 
@@ -98,6 +99,7 @@ __all__ += [
     "postprocess",
     "resolve_device",
     "select_detection",
+    "select_frames",
     "select_evidential_anchors",
     "sigma2_from_variances",
     "validate_targets",

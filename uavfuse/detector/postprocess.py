@@ -50,6 +50,7 @@ __all__ = [
     "nms",
     "postprocess",
     "select_detection",
+    "select_frames",
     "sigma2_from_variances",
 ]
 
@@ -317,23 +318,24 @@ def select_detection(
 
 
 @torch.no_grad()
-def detect_frames(
-    model: AnchorGeometry, images: Tensor, meta: dict[str, Any], conf_thres: float
+def select_frames(
+    out, model: AnchorGeometry, meta: dict[str, Any], conf_thres: float
 ) -> tuple[FrameDetections, np.ndarray]:
-    """Selected detection of every frame of a batch (format of :mod:`uavfuse.data.stream`).
+    """Selected detection of every frame of a batch (format of :mod:`uavfuse.data.stream`) from ``out``,
+    ``model``'s output on the batch's images.
 
     Returns the :class:`FrameDetections` with box and variances mapped to original pixels and the box as
     a float64 [B, 4] top-left ``[x, y, w, h]`` array clipped to each frame ``meta["orig_size"]`` (W, H)
     (the GT convention of the labels and of :mod:`uavfuse.metrics`; NaN rows where nothing was detected).
     Frames flagged in ``meta["lost"]`` (when present) have no detection.
     """
-    out = model(images.contiguous(memory_format=torch.channels_last))
+    device = out.raw[0].device
     frames = select_detection(
         out,
         model,
         conf_thres=conf_thres,
-        ratio=torch.as_tensor(meta["ratio"], dtype=torch.float32, device=images.device),
-        pad=torch.as_tensor(meta["pad"], dtype=torch.float32, device=images.device),
+        ratio=torch.as_tensor(meta["ratio"], dtype=torch.float32, device=device),
+        pad=torch.as_tensor(meta["pad"], dtype=torch.float32, device=device),
         lost=torch.as_tensor(meta["lost"]) if "lost" in meta else None,
     )
     center = frames.box_xywh.double().cpu().numpy()
@@ -343,3 +345,11 @@ def detect_frames(
     x2 = np.clip(center[:, 0] + center[:, 2] / 2, 0, size[:, 0])
     y2 = np.clip(center[:, 1] + center[:, 3] / 2, 0, size[:, 1])
     return frames, np.stack((x1, y1, x2 - x1, y2 - y1), axis=1)
+
+
+@torch.no_grad()
+def detect_frames(
+    model: AnchorGeometry, images: Tensor, meta: dict[str, Any], conf_thres: float
+) -> tuple[FrameDetections, np.ndarray]:
+    """:func:`select_frames` on ``model``'s output for ``images`` (normalised, fed channels last)."""
+    return select_frames(model(images.contiguous(memory_format=torch.channels_last)), model, meta, conf_thres)

@@ -1,4 +1,5 @@
 """The method table of the study (DESIGN.md §3): opinions per encoding, the fusion operators, dynamic
 modality selection, the output gate's signal and the ranking score — one implementation, used by the
-evaluation on records and by the bench on live detections. Imports ``evidential`` and ``records``.
+evaluation on records and by ``detect`` (and the bench, which times it) on live records. Imports
+``evidential`` and ``records``.
 """

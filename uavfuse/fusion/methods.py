@@ -4,8 +4,8 @@
 from records or from live detections) into one :class:`Decisions`: a fused opinion, the signal the
 uncertainty gate compares with θ_cls, the ranking score for AP, and the box chosen by dynamic modality
 selection (DMS: the detecting stream with the lower σ̂²; ties to the first in fusion order; boxes are
-never averaged). :func:`apply_method` runs it on :class:`~uavfuse.records.paired.PairedFrames` (the
-evaluation); the bench runs it on the detector's :class:`~uavfuse.detector.FrameDetections`.
+never averaged). :func:`apply_method` runs it on :class:`~uavfuse.records.paired.PairedFrames`: the
+evaluation's records, and the live records of ``detect`` (which the bench times).
 
 - ``ir`` / ``rgb``: that stream's own opinion and box; gate signal u.
 - ``naive``, ``abf``, ``dbf``, ``dbf_doc``: ``uavfuse.evidential.fuse`` over the streams in

@@ -4,7 +4,7 @@
 every ``frame_stride``-th paired frame of every sequence, letterboxed full frames), runs the detector (batch
 norm folded into its convolutions, :func:`uavfuse.detector.inference_copy`) in float32 under
 ``torch.inference_mode`` in batches, reads the selected detection of each frame
-(:func:`uavfuse.detector.detect_frames`; NMS IoU and max_det cannot change the top survivor) and returns the
+(:func:`uavfuse.detector.select_frames`; NMS IoU and max_det cannot change the top survivor) and returns the
 records (schema: :mod:`uavfuse.records.schema`, validated when written). ``source`` shows the detector other
 frames than the recorded ones (e.g. a corruption's, ``uavfuse.degrade``); a frame it does not deliver
 (``meta["lost"]``) gets the no-detection record: the stream reports nothing there, so its opinion is vacuous.
@@ -23,7 +23,7 @@ from uavfuse.console import Progress
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import sampled_frames
 from uavfuse.data.stream import FrameSource, clean_frames, iter_split_batches, normalise_images
-from uavfuse.detector import detect_frames, inference_copy
+from uavfuse.detector import inference_copy, select_frames
 from uavfuse.records.schema import ATTRIBUTES, BOX_COLUMNS, GT_COLUMNS, VAR_COLUMNS
 
 if TYPE_CHECKING:
@@ -43,11 +43,11 @@ def _attribute_columns(dataset: AntiUAVDataset, sequences: list[str]) -> dict[st
     return out
 
 
-def batch_records(model: torch.nn.Module, images: torch.Tensor, meta: dict[str, Any], conf_thres: float):
+def output_records(out, model: torch.nn.Module, meta: dict[str, Any], conf_thres: float):
     """The record columns (schema of :mod:`uavfuse.records.schema`, all but ``sequence`` and the attribute
-    columns) of one batch (format of :mod:`uavfuse.data.stream`; ``images`` normalised, on the model's
-    device): ``{column: numpy array [B]}``, float64 for every measured value."""
-    frames, box = detect_frames(model, images, meta, conf_thres)
+    columns) of one batch (format of :mod:`uavfuse.data.stream`) from ``out``, ``model``'s output on its
+    normalised images: ``{column: numpy array [B]}``, float64 for every measured value."""
+    frames, box = select_frames(out, model, meta, conf_thres)
     det = frames.detected.cpu().numpy()
     f64 = {
         name: getattr(frames, name).double().cpu().numpy() for name in frames._fields if name != "detected"
@@ -73,6 +73,13 @@ def batch_records(model: torch.nn.Module, images: torch.Tensor, meta: dict[str, 
         "frame_w": size[:, 0].astype(np.int64),
         "frame_h": size[:, 1].astype(np.int64),
     }
+
+
+def batch_records(model: torch.nn.Module, images: torch.Tensor, meta: dict[str, Any], conf_thres: float):
+    """:func:`output_records` of ``model`` on ``images`` (normalised, on the model's device; fed channels
+    last)."""
+    out = model(images.contiguous(memory_format=torch.channels_last))
+    return output_records(out, model, meta, conf_thres)
 
 
 def predict_split(

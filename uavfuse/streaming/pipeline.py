@@ -1,26 +1,28 @@
 """The streaming loop: paired batches → each stream's detection → the method's decisions, batch by batch.
 
-Per batch, every stream's detector produces that stream's record columns
-(:func:`uavfuse.records.inference.batch_records`, the function record inference runs), the streams are
+Per batch (:class:`StreamingDetector`'s steps ``read`` → ``preprocess`` → ``forward`` → ``postprocess`` →
+``fuse``), every stream's detector produces that stream's record columns
+(:func:`uavfuse.records.inference.output_records`, the function record inference runs), the streams are
 paired without a join (:func:`uavfuse.records.paired.pair_sequence_batch`) and the method decides
 (:func:`uavfuse.fusion.methods.apply_method` and ``MethodOutput.emitted``, the evaluation's code): so on
 the same frames ``detect`` decides exactly what the evaluation decides from the records. With labels,
 Acc is accumulated as additive per-sequence counts (:func:`uavfuse.evaluation.scoring.acc_counts`), so
-memory stays constant however long the video is.
+memory stays constant however long the video is. The efficiency bench (:mod:`uavfuse.bench`) times the
+same steps.
 
 With detect-track (``tracking``, a :class:`~uavfuse.switching.loop.DetectTrack` of the same method) the
 frames are decided one by one by the study's state machine, detectors and trackers, the same loop the
 detect-track study runs.
 
-Decoding and letterboxing run ahead in a thread (:func:`uavfuse.streaming.threads.prefetch`). The time
-spent in the networks' forward passes is measured by forward hooks (CUDA synchronised), for the
+In ``decide``, decoding and letterboxing run ahead in a thread (:func:`uavfuse.streaming.threads.prefetch`).
+The time spent in the networks' forward passes is measured by forward hooks (CUDA synchronised), for the
 model-only frame rate.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -29,7 +31,7 @@ import torch
 from torch import nn
 
 from uavfuse.data.stream import normalise_images
-from uavfuse.detector import fold_for_inference, inference_copy
+from uavfuse.detector import DetectorOutput, fold_for_inference, inference_copy
 from uavfuse.evaluation.scoring import acc_counts, score_candidates
 from uavfuse.fusion.methods import (
     FUSION_ORDER,
@@ -40,7 +42,7 @@ from uavfuse.fusion.methods import (
     stream_conflict,
 )
 from uavfuse.metrics import AccCounts
-from uavfuse.records.inference import batch_records
+from uavfuse.records.inference import output_records
 from uavfuse.records.paired import PairedFrames, pair_sequence_batch
 from uavfuse.streaming.inputs import PairedInput
 from uavfuse.streaming.reader import PairedBatch, paired_batches
@@ -103,10 +105,23 @@ class ForwardClock:
         self.seconds += self._now() - self._started
 
 
+class Fused(NamedTuple):
+    """One batch fused: its paired records, the method's output and ``emitted`` bool [B]."""
+
+    paired: PairedFrames
+    out: MethodOutput
+    emitted: np.ndarray
+
+
 class StreamingDetector:
     """Both streams' detectors (``{modality: YOLOv5}`` with both heads; batch norm folded, on a copy
     unless ``copy`` is False: then the caller hands the networks over) on ``device``, with each stream's
-    network input ``input_hw`` (H, W) and confidence threshold."""
+    network input ``input_hw`` (H, W) and confidence threshold.
+
+    One batch is decided in five steps, each callable on its own (the bench times them one by one):
+    :meth:`read` (decoding and letterboxing), :meth:`preprocess`, :meth:`forward`, :meth:`postprocess`
+    and :meth:`fuse`; :meth:`decide_batch` is these steps composed. A batch holds the streams it was read
+    with, so reading a subset of the streams runs only their networks."""
 
     def __init__(
         self,
@@ -125,17 +140,42 @@ class StreamingDetector:
         self.device = device
         self.clock = ForwardClock(self.models, device)
 
-    def records(self, batch: PairedBatch) -> dict[str, dict[str, np.ndarray]]:
-        """Each stream's record columns of ``batch``."""
+    def read(
+        self, source: PairedInput, batch_size: int, modalities: Sequence[str] | None = None
+    ) -> Iterator[PairedBatch]:
+        """Paired batches of ``source`` (:func:`~uavfuse.streaming.reader.paired_batches`, decoded in the
+        caller's thread) for ``modalities`` (default: every stream of the detector)."""
+        streams = tuple(self.models) if modalities is None else tuple(modalities)
+        return paired_batches(source, {m: self.input_hw[m] for m in streams}, batch_size)
+
+    def preprocess(self, batch: PairedBatch) -> dict[str, torch.Tensor]:
+        """Each stream's images on the device, normalised, channels last: float32 [B, 3, H, W]."""
         return {
-            m: batch_records(
-                model,
-                normalise_images(batch.images[m].to(self.device)),
-                batch.meta[m],
-                self.conf_thres,
-            )
-            for m, model in self.models.items()
+            m: normalise_images(images.to(self.device)).contiguous(memory_format=torch.channels_last)
+            for m, images in batch.images.items()
         }
+
+    def forward(self, images: Mapping[str, torch.Tensor]) -> dict[str, DetectorOutput]:
+        """Each stream's network on its preprocessed images."""
+        return {m: self.models[m](x) for m, x in images.items()}
+
+    def postprocess(
+        self, batch: PairedBatch, outputs: Mapping[str, DetectorOutput]
+    ) -> dict[str, dict[str, np.ndarray]]:
+        """Each stream's record columns (:func:`uavfuse.records.inference.output_records`) of ``batch``."""
+        return {
+            m: output_records(out, self.models[m], batch.meta[m], self.conf_thres)
+            for m, out in outputs.items()
+        }
+
+    @staticmethod
+    def fuse(name: str, records: Mapping[str, Mapping[str, np.ndarray]], rule: Rule) -> Fused:
+        """The streams' ``records`` of one batch of sequence ``name`` paired and decided under ``rule``
+        (θ_cls set)."""
+        paired = pair_sequence_batch(name, records)
+        gate = rule.gate if rule.method == "gated" else None
+        out = apply_method(rule.method, paired, lam=rule.lam, encoding=rule.encoding, gate=gate)
+        return Fused(paired, out, out.emitted(rule.theta))
 
     def decide_batch(
         self, batch: PairedBatch, source: PairedInput, rule: Rule, tracking: DetectTrack | None = None
@@ -144,12 +184,12 @@ class StreamingDetector:
         of the same method; its reported frames are the emitted ones)."""
         track = None
         with torch.inference_mode():
-            paired = pair_sequence_batch(source.name, self.records(batch))
+            records = self.postprocess(batch, self.forward(self.preprocess(batch)))
             if tracking is None:
-                gate = rule.gate if rule.method == "gated" else None
-                out = apply_method(rule.method, paired, lam=rule.lam, encoding=rule.encoding, gate=gate)
+                paired, out, emitted = self.fuse(source.name, records, rule)
                 theta = rule.theta
             else:
+                paired = pair_sequence_batch(source.name, records)
                 streams = {m: StreamOutputs.of(s) for m, s in paired.streams.items()}
                 outcomes = [
                     tracking.step(
@@ -160,7 +200,7 @@ class StreamingDetector:
                 ]
                 out, track = outcomes_output(rule.method, tracking.modalities, outcomes)
                 theta = REPORTED
-        emitted = out.emitted(theta)
+                emitted = out.emitted(theta)
         if all(m in paired.streams for m in FUSION_ORDER):
             conflict = stream_conflict(paired, rule.encoding)
         else:
@@ -174,6 +214,6 @@ class StreamingDetector:
         self, source: PairedInput, rule: Rule, batch_size: int, tracking: DetectTrack | None = None
     ) -> Iterator[BatchDecisions]:
         """Every batch of ``batch_size`` paired frames of ``source``, decided under ``rule`` (or by
-        ``tracking``, :meth:`decide_batch`)."""
-        for batch in prefetch(paired_batches(source, self.input_hw, batch_size), depth=2):
+        ``tracking``, :meth:`decide_batch`); reading runs ahead in a thread."""
+        for batch in prefetch(self.read(source, batch_size), depth=2):
             yield self.decide_batch(batch, source, rule, tracking)
