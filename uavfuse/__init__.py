@@ -7,9 +7,9 @@ import ``detector`` and ``data``; ``records`` → ``fusion`` → ``evaluation`` 
 machinery: artifacts, training, inference, evaluation jobs, MLflow runs, workers, sweeps, the trained
 study's handle) → ``studies`` each import what is below them; ``switching`` (detect-track's state
 machine) imports ``fusion`` and ``tracker``, and only ``streaming`` and ``studies.detect_track`` import
-it; ``bench`` times ``detector`` and ``fusion``; ``report`` reads MLflow and artifacts; ``streaming``
-opens a trained study through ``workflow.trained`` and ``workflow.networks``; a study imports no other
-study, only ``cli`` imports ``studies``, and nothing imports ``cli``.
+it; ``bench`` times ``streaming``'s frame → decision loop; ``report`` reads MLflow and artifacts;
+``streaming`` opens a trained study through ``workflow.trained`` and ``workflow.networks``; a study
+imports no other study, only ``cli`` imports ``studies``, and nothing imports ``cli``.
 """
 
 __version__ = "0.1.0"

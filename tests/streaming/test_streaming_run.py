@@ -16,7 +16,7 @@ from video_factory import SIZES, default_labels, write_frames, write_labels, wri
 
 from uavfuse.data import AntiUAVDataset, DatasetError, PairingWarning
 from uavfuse.evaluation import evaluate_records
-from uavfuse.fusion.methods import StreamOutputs, apply_method
+from uavfuse.fusion.methods import Method, StreamOutputs, apply_method
 from uavfuse.records.inference import predict_split
 from uavfuse.records.paired import pair_records
 from uavfuse.records.schema import validate_records
@@ -84,11 +84,11 @@ def test_detect_decides_what_the_evaluation_decides_on_the_same_frames(
     setup, tmp_path, method, encoding, lam
 ):
     paired = pair_records(setup["records"])
-    expected = apply_method(method, paired, lam=lam, encoding=encoding)
+    expected = apply_method(Method(method, lam, encoding), paired)
     theta = float(np.median(expected.gate_signal))  # a θ that gates some frames and reports others
     emitted = expected.emitted(theta)
     assert emitted.any() and not emitted.all()
-    rule = Rule(method, theta, lam=lam, encoding=encoding)
+    rule = Rule(Method(method, lam, encoding), theta)
     summary = run_detect(
         open_sequence(setup["sequence"]), detector(setup["model"]), rule, tmp_path / "out", video=False
     )
@@ -114,7 +114,7 @@ def test_detect_decides_what_the_evaluation_decides_on_the_same_frames(
 
 
 def test_batch_size_does_not_change_the_decisions_and_the_video_has_every_frame(setup, tmp_path):
-    rule = Rule("abf", 0.5)
+    rule = Rule(Method("abf"), 0.5)
     source = open_sequence(setup["sequence"])
     reused = detector(setup["model"])
     one = run_detect(source, reused, rule, tmp_path / "one", batch_size=1, progress=False)
@@ -137,7 +137,7 @@ def _pair(folder, n):
 
 def _peak_bytes(source, model, out):
     tracemalloc.start()
-    run_detect(source, detector(model, hw=(32, 32)), Rule("dbf", 0.5), out, progress=False)
+    run_detect(source, detector(model, hw=(32, 32)), Rule(Method("dbf"), 0.5), out, progress=False)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return peak
@@ -161,7 +161,9 @@ def test_videos_of_different_lengths_are_paired_over_the_shorter_with_a_warning(
     with pytest.warns(PairingWarning, match=r"ir\.mp4 has 10.*rgb\.mp4 has 12.*first 10 frames"):
         source = open_videos(paths)
     assert source.num_frames == 10 and not source.labelled
-    summary = run_detect(source, detector(confident_model(), hw=(32, 32)), Rule("dbf", 0.5), tmp_path / "o")
+    summary = run_detect(
+        source, detector(confident_model(), hw=(32, 32)), Rule(Method("dbf"), 0.5), tmp_path / "o"
+    )
     assert summary["frames"] == 10 and summary["acc"] is None
 
 
@@ -172,7 +174,7 @@ def test_a_single_video_runs_one_stream(tmp_path):
     summary = run_detect(
         source,
         detector(confident_model(), ("infrared",), (32, 32)),
-        Rule("ir", 0.5),
+        Rule(Method("ir"), 0.5),
         tmp_path / "o",
         video=True,
     )
@@ -203,7 +205,9 @@ def test_a_stream_that_breaks_mid_way_leaves_no_outputs(setup, tmp_path):
     out.mkdir()
     (out / "earlier.txt").write_text("an earlier run")
     with pytest.raises(DatasetError, match=r"visible/000005\.jpg: frame 4 cannot be read"):
-        run_detect(open_sequence(sequence), detector(setup["model"]), Rule("dbf", 0.5), out, progress=False)
+        run_detect(
+            open_sequence(sequence), detector(setup["model"]), Rule(Method("dbf"), 0.5), out, progress=False
+        )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "seq"]  # no temporary folder left
     assert sorted(p.name for p in out.iterdir()) == ["earlier.txt"]  # the earlier run is untouched
 
@@ -217,7 +221,9 @@ def test_a_real_layout_sequence_with_a_frames_folder_and_empty_absent_rects(tmp_
     source = open_sequence(folder)
     assert source.labelled and source.num_frames == 9 and source.name == folder.name
     assert {m: s.info.kind for m, s in source.streams.items()} == {"infrared": "mp4", "visible": "frames"}
-    summary = run_detect(source, detector(confident_model(), hw=(32, 32)), Rule("dbf", 0.5), tmp_path / "o")
+    summary = run_detect(
+        source, detector(confident_model(), hw=(32, 32)), Rule(Method("dbf"), 0.5), tmp_path / "o"
+    )
     assert summary["frames"] == 9 and np.isfinite(summary["acc"])
     assert len(read_frames(tmp_path / "o")) == 9
     with warnings.catch_warnings():
@@ -256,7 +262,7 @@ def test_detect_with_tracking_runs_the_detect_track_loop_and_shows_the_state(set
     summary = run_detect(
         open_sequence(setup["sequence"]),
         detector(setup["model"]),
-        Rule("dbf", 0.5),
+        Rule(Method("dbf"), 0.5),
         tmp_path / "o",
         tracking=fresh,
     )

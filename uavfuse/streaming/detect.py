@@ -42,6 +42,7 @@ from uavfuse.fusion.methods import (
     FUSION_ORDER,
     LAMBDA_METHODS,
     STREAM_METHODS,
+    Method,
     check_method,
     required_modalities,
 )
@@ -143,6 +144,8 @@ def study_rule(
     evaluation that calibrated it); θ ``auto`` and the ``gated`` method's gate need the study's own
     detectors (no ``weights.*`` files)."""
     theta = check_theta(cfg.theta_cls)
+    lam = float(cfg.lam) if method in LAMBDA_METHODS else float(eval_config(study).default_lambda)
+    rule_method = Method(method, lam, cfg.encoding)  # the λ of the study's evaluation of ``method``
     gate, source = None, "given"
     look_up = theta is None and cfg.tracking is None  # detect-track's thresholds replace the output gate
     if theta is None and not look_up:
@@ -156,11 +159,10 @@ def study_rule(
         if method == "gated":
             gate = load_gate(trained.gate(cfg.encoding))
         if look_up:
-            lam = float(cfg.lam) if method in LAMBDA_METHODS else float(eval_config(study).default_lambda)
-            theta, run_id = trained.theta(method, lam, cfg.encoding)
+            theta, run_id = trained.theta(rule_method)
             source = f"mlflow run {run_id}"
     theta = None if theta is None else float(theta)
-    return Rule(method, theta, float(cfg.lam), cfg.encoding, gate, eval_config(study).acc_variant), source
+    return Rule(rule_method, theta, gate, eval_config(study).acc_variant), source
 
 
 def detect(cfg: DictConfig, started: float | None = None) -> dict[str, Any]:
@@ -229,11 +231,9 @@ def detect_track(
         raise ConfigError(
             "tracking= needs the study's own detectors (its trackers are built on them), not weights.*"
         )
-    thresholds = Thresholds(**trained.thresholds(rule.method, f"detect_track_{cfg.tracking}"))
+    thresholds = Thresholds(**trained.thresholds(rule.method.name, f"detect_track_{cfg.tracking}"))
     trackers = {}
     for m in streams:
         stage = trained.trackers(m)[VERIFICATION_STAGE[cfg.tracking]]
         trackers[m] = StreamTracker(load_tracker(stage, trained.detector(m)), device, cfg.tracking)
-    return DetectTrack(
-        rule.method, thresholds, trackers, lam=rule.lam, encoding=rule.encoding, gate=rule.gate
-    )
+    return DetectTrack(rule.method, thresholds, trackers, gate=rule.gate)

@@ -159,9 +159,10 @@ class _Writer:
 def rule_label(rule: Rule) -> str:
     """The rule as the header line names it, in ASCII (OpenCV's fonts have no Greek), e.g.
     ``dbf lambda=1 vacuous theta=0.35``."""
-    lam = f" lambda={rule.lam:g}" if rule.method in LAMBDA_METHODS else ""
+    method = rule.method
+    lam = f" lambda={method.lam:g}" if method.name in LAMBDA_METHODS else ""
     theta = "" if rule.theta is None else f" theta={rule.theta:g}"
-    return f"{rule.method}{lam} {rule.encoding}{theta}"
+    return f"{method.name}{lam} {method.encoding}{theta}"
 
 
 def run_detect(
@@ -210,9 +211,9 @@ def run_detect(
                 "end_to_end": frames / seconds if seconds > 0 else None,
                 "model": frames / model_seconds if model_seconds > 0 else None,
             },
-            "method": rule.method,
-            "lambda": rule.lam,
-            "encoding": rule.encoding,
+            "method": rule.method.name,
+            "lambda": rule.method.lam,
+            "encoding": rule.method.encoding,
             "theta_cls": rule.theta,
             "acc_variant": rule.acc_variant,
             "acc": None if acc is None else float(acc.acc()[0]),
