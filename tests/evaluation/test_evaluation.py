@@ -4,6 +4,7 @@ import itertools
 
 import numpy as np
 import pytest
+import torch
 from mlflow.tracking import MlflowClient
 from record_factory import GT, SHIFT, make_records, theta_frames
 
@@ -16,7 +17,7 @@ from uavfuse.evaluation.analyses import (
     size_stratified_sigma2,
 )
 from uavfuse.evaluation.job import evaluate_paired
-from uavfuse.evaluation.scoring import belief_calibration, score_candidates
+from uavfuse.evaluation.scoring import belief_calibration, calibrated_thetas, score_candidates
 from uavfuse.evaluation.version import PACKAGE, code_version, source_files
 from uavfuse.fusion.methods import Method, apply_method
 from uavfuse.records.paired import pair_records
@@ -277,3 +278,18 @@ def test_fps_adds_the_streams_and_the_fusion(splits):
 
     assert fps("ir") == pytest.approx(1 / (0.01 + 0.001), rel=1e-12)  # IR only, plus the fusion
     assert fps("dbf") == pytest.approx(1 / (0.01 + 0.02 + 0.001), rel=1e-12)  # both streams
+
+
+def test_calibrated_thetas_are_the_jobs_theta_per_method_and_the_gated_one_reads_its_encodings_gate(splits):
+    methods = [Method("ir"), Method("dbf", 0.5), Method("gated", encoding="objectness")]
+    seen = []
+
+    def gate(b_rgb, b_ir):
+        seen.append(b_rgb.shape)
+        return torch.full(b_rgb.shape[:-1], 0.5)
+
+    thetas = calibrated_thetas(splits["val"], methods, {"objectness": gate}, "antiuav")
+    assert list(thetas) == methods and len(seen) == 1
+    for method in methods[:2]:
+        job = evaluate_method(splits, method, acc_variant="antiuav")
+        assert thetas[method] == job.metrics["val/theta_cls"]

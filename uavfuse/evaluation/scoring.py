@@ -32,12 +32,13 @@ Conventions fixed here:
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from uavfuse.errors import ConfigError
-from uavfuse.fusion.methods import MethodOutput
+from uavfuse.fusion.methods import GateFn, Method, MethodOutput, apply_method
 from uavfuse.metrics import (
     ACC_VARIANTS,
     COCO_IOU_THRESHOLDS,
@@ -112,6 +113,23 @@ def calibrate_theta(
     curve = np.array([np.nanmean(acc_per_sequence(out, scored, paired, t, variant)) for t in THETA_GRID])
     best = len(curve) - 1 - int(np.nanargmax(curve[::-1]))
     return float(THETA_GRID[best]), curve
+
+
+def method_output(paired: PairedFrames, method: Method, gates: Mapping[str, GateFn]) -> MethodOutput:
+    """``method`` on ``paired``; ``gates[encoding]`` is the trained gate the ``gated`` method reads."""
+    return apply_method(method, paired, gate=gates.get(method.encoding) if method.name == "gated" else None)
+
+
+def calibrated_thetas(
+    val: PairedFrames, methods: Sequence[Method], gates: Mapping[str, GateFn], variant: str
+) -> dict[Method, float]:
+    """θ_cls of each method calibrated on the ``val`` frames (:func:`calibrate_theta`: the best Acc over
+    the θ grid, ties to the largest θ), as the main study's evaluation does."""
+    out = {}
+    for method in methods:
+        decisions = method_output(val, method, gates)
+        out[method] = calibrate_theta(decisions, score_candidates(decisions, val), val, variant)[0]
+    return out
 
 
 def belief_calibration(out: MethodOutput, present: np.ndarray, frames=None) -> CalibrationResult:

@@ -38,7 +38,7 @@ from uavfuse.data.synth import generate_dataset
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.detector.device import resolve_device
 from uavfuse.errors import ConfigError
-from uavfuse.evaluation.scoring import calibrate_theta, score_candidates, split_metrics
+from uavfuse.evaluation.scoring import calibrated_thetas, score_candidates, split_metrics
 from uavfuse.fusion.methods import BELIEF_FUSION, FUSION_ORDER, STREAM_METHODS, Method, apply_method
 from uavfuse.names import EVAL_SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
@@ -146,12 +146,7 @@ def _evaluation_task(
         paired = default
     else:
         paired = _paired({s: {m: streams[m]["records"][s] for m in FUSION_ORDER} for s in EVAL_SPLITS})
-    thetas = {}
-    for method in methods:  # the main job's output gate: θ_cls calibrated on the default val split
-        out = apply_method(method, default["val"])
-        thetas[method] = calibrate_theta(out, score_candidates(out, default["val"]), default["val"], variant)[
-            0
-        ]
+    thetas = calibrated_thetas(default["val"], methods, {}, variant)  # the main job's, on default val
     nets = {
         c: {m: load_tracker(streams[m]["trackers"][CONFIG_STAGE[c]], weights[m]) for m in FUSION_ORDER}
         for c in tracking

@@ -22,8 +22,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from uavfuse.evaluation.scoring import FAILURE_IOU, calibrate_theta, score_candidates, split_metrics
-from uavfuse.fusion.methods import FUSION_ORDER, GateFn, Method, MethodOutput, apply_method
+from uavfuse.evaluation.scoring import FAILURE_IOU, method_output, score_candidates, split_metrics
+from uavfuse.fusion.methods import FUSION_ORDER, GateFn, Method, MethodOutput
 from uavfuse.records.paired import PairedFrames
 from uavfuse.workflow.evaluations import expand_jobs
 
@@ -43,22 +43,6 @@ METRICS = (
 def settings(methods: Sequence[str], encodings: Sequence[str], lambdas: Sequence[float]) -> list[Method]:
     """Every setting of these axes (λ for DBF / DBF-doc only; the others at λ = 1)."""
     return [job.method for job in expand_jobs([0], methods, lambdas, encodings, ["auto"])]
-
-
-def method_output(paired: PairedFrames, setting: Method, gates: Mapping[str, GateFn]) -> MethodOutput:
-    gate = gates.get(setting.encoding) if setting.name == "gated" else None
-    return apply_method(setting, paired, gate=gate)
-
-
-def calibrated_thetas(
-    val: PairedFrames, chosen: Sequence[Method], gates: Mapping[str, GateFn], acc_variant: str
-) -> dict[Method, float]:
-    """θ_cls of each setting: the best val Acc over the θ grid (ties: the largest θ)."""
-    out = {}
-    for setting in chosen:
-        decisions = method_output(val, setting, gates)
-        out[setting] = calibrate_theta(decisions, score_candidates(decisions, val), val, acc_variant)[0]
-    return out
 
 
 def both_detect(paired: PairedFrames) -> np.ndarray:

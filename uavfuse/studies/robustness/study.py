@@ -20,6 +20,7 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.errors import ConfigError
+from uavfuse.evaluation.scoring import calibrated_thetas, method_output
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import METHODS, Method, stream_conflict
 from uavfuse.names import EVAL_SPLITS
@@ -29,10 +30,8 @@ from uavfuse.studies.robustness import figures
 from uavfuse.studies.robustness.conditions import Condition, conditions, parse_corruption
 from uavfuse.studies.robustness.evaluate import (
     both_detect,
-    calibrated_thetas,
     condition_rows,
     decision_correct,
-    method_output,
     settings,
 )
 from uavfuse.studies.robustness.findings import findings
