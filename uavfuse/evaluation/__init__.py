@@ -7,7 +7,8 @@ is scored against, AP, Acc, ECE, gate conventions) is stated in :mod:`uavfuse.ev
 
 Importing this package loads nothing: its names come from :mod:`~uavfuse.evaluation.job` (which needs
 pandas) on first access, so the streaming detector scores frames (:mod:`~uavfuse.evaluation.scoring`)
-without loading pandas.
+without loading pandas. Imports ``fusion``, ``records``, ``metrics``, ``evidential`` and ``names``;
+nothing of the workflow or the studies.
 """
 
 from uavfuse.lazy import lazy_exports
