@@ -252,13 +252,13 @@ def test_detect_with_tracking_runs_the_detect_track_loop_and_shows_the_state(set
     paired = pair_records(setup["records"])
     streams = {m: StreamOutputs.of(paired.stream(m)) for m in MODALITIES}
     thresholds = Thresholds(cls_det=1.0, loc_det=100.0, cls_trk=0.5, loc_trk=100.0)
-    loop = DetectTrack("dbf", thresholds, {m: _SteadyTracker() for m in MODALITIES})
+    loop = DetectTrack(Method("dbf"), thresholds, {m: _SteadyTracker() for m in MODALITIES})
     blank = {m: np.zeros((2, 2, 3), np.uint8) for m in MODALITIES}
     expected = [
         loop.step({m: frame_outputs(streams[m], i) for m in MODALITIES}, blank)
         for i in range(paired.num_frames)
     ]
-    fresh = DetectTrack("dbf", thresholds, {m: _SteadyTracker() for m in MODALITIES})
+    fresh = DetectTrack(Method("dbf"), thresholds, {m: _SteadyTracker() for m in MODALITIES})
     summary = run_detect(
         open_sequence(setup["sequence"]),
         detector(setup["model"]),
