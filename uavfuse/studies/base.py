@@ -6,7 +6,8 @@ an error), worker processes with one progress line (:meth:`Study.in_workers`), t
 written through a temporary folder so that it appears whole (:func:`uavfuse.staging.staged_dir`), the
 ``kind=<name>`` MLflow run that holds it, and the closing summary line (:class:`StudyResult`).
 
-- :meth:`~Study.check`: the config and the dataset, before any work (a ``UavfuseError`` naming the key);
+- :meth:`~Study.check`: the config, the dataset and the trained seeds the study opens, before any work
+  and before its MLflow run opens (a ``UavfuseError`` naming the key or the missing part);
 - :meth:`~Study.build`: the artifacts the study needs (trained networks, records), content-addressed;
 - :meth:`~Study.evaluate`: the numbers, from what was built;
 - :meth:`~Study.report`: the report. A :class:`FolderStudy` writes its folder itself

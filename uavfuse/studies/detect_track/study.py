@@ -234,6 +234,7 @@ class DetectTrackStudy(FolderStudy):
     title = "detect-track"
 
     def check(self) -> None:
+        """The config, the dataset and every seed's trained detectors (opened read-only)."""
         super().check()
         dt = self.cfg.detect_track
         if int(parse_settings(self.cfg).data.frame_stride) != 1:

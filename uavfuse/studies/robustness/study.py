@@ -172,6 +172,7 @@ class RobustnessStudy(FolderStudy):
     title = "robustness"
 
     def check(self) -> None:
+        """The config, the dataset and every seed's trained main job (opened read-only)."""
         super().check()
         cfg, rb = self.cfg, self.cfg.robustness
         if rb.split not in EVAL_SPLITS:
@@ -187,6 +188,8 @@ class RobustnessStudy(FolderStudy):
             raise ConfigError(
                 f"robustness.extra_view.modality: {rb.extra_view.modality!r} is not a study modality"
             )
+        gate_encodings = list(rb.encodings) if "gated" in rb.methods else []
+        self.inputs = {int(seed): trained_inputs(cfg, int(seed), gate_encodings) for seed in cfg.seeds}
 
     def build(self) -> Built:
         cfg, rb = self.cfg, self.cfg.robustness
@@ -200,8 +203,7 @@ class RobustnessStudy(FolderStudy):
             f"{len(conds)} conditions ({sum(c.clean for c in conds)} corruptions, severities 0-4) x "
             f"{len(seeds)} seeds x {len(chosen)} settings; {rb.split} split, frame stride {stride}",
         )
-        gate_encodings = encodings if "gated" in rb.methods else []
-        inputs = {seed: trained_inputs(cfg, seed, gate_encodings) for seed in seeds}
+        inputs = self.inputs
         streams = [
             s for seed in seeds for c in conds for s in condition_streams(c, seed, cfg.modalities, rb.split)
         ]
