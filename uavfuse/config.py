@@ -286,7 +286,8 @@ class StudyConfig:
     between them; ``img_size``: network input [H, W] per modality (null = the study's IR 512×640, RGB
     640×640); ``stream_overrides``: per modality, ``data`` / ``model`` / ``train`` values that differ from
     the shared ones for that stream only; ``phase``: all | train | eval (a sweep's two phases; eval jobs
-    never train)."""
+    never train); ``profile``: print the study's wall time per phase at its end
+    (:mod:`uavfuse.studies.phases`)."""
 
     task: str = "study"
     study: str = "default"
@@ -296,6 +297,7 @@ class StudyConfig:
     img_size: dict[str, Any] = field(default_factory=lambda: {"infrared": None, "visible": None})
     stream_overrides: dict[str, Any] = field(default_factory=dict)
     phase: str = "all"
+    profile: bool = False
     dataset: DatasetConfig = field(default_factory=DatasetConfig)
     data: StreamDataConfig = field(default_factory=_study_data)
     model: ModelConfig = field(default_factory=ModelConfig)

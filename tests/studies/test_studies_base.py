@@ -10,6 +10,7 @@ from omegaconf import OmegaConf
 from uavfuse.errors import ConfigError
 from uavfuse.studies import TASKS, study_of
 from uavfuse.studies.base import FolderStudy
+from uavfuse.studies.phases import Phases
 
 
 class Toy(FolderStudy):
@@ -88,3 +89,34 @@ def test_a_study_that_fails_leaves_no_report_and_a_failed_parent_run(tmp_path):
     assert not (tmp_path / "report").exists() and list(tmp_path.glob(".*")) == []
     (parent,) = _runs(cfg, "study")
     assert parent.info.status == "FAILED" and _runs(cfg, "toy") == []
+
+
+def test_phases_nest_by_name_add_up_and_print_a_table():
+    phases = Phases()
+    with phases.time("build"):
+        with phases.time("build/records"):
+            pass
+    phases.add("build/records", 2.0)
+    phases.add("evaluate", 6.0)
+    assert list(phases.seconds) == ["build", "build/records", "evaluate"]
+    assert phases.seconds["build/records"] >= 2.0 and phases.total() == phases.seconds["build"] + 6.0
+    lines = phases.table().splitlines()
+    assert lines[0].split() == ["phase", "seconds", "share"] and lines[2].startswith("  records ")
+    assert lines[-1].split()[:2] == ["total", f"{phases.total():.1f}"]
+
+
+def test_a_profiled_study_times_every_step_and_its_parts(tmp_path, capsys):
+    cfg = _cfg(tmp_path)
+    cfg.profile = True
+    study = Toy(cfg)
+    study.run()
+    assert list(study.phases.seconds) == [
+        "check",
+        "tracking",
+        "build",
+        "evaluate",
+        "evaluate/evaluate",
+        "report",
+    ]
+    out = capsys.readouterr().out
+    assert "[toy] wall time per phase" in out and "  evaluate " in out

@@ -4,7 +4,9 @@ A study (a :class:`Study` subclass) states its steps; :meth:`Study.run` runs the
 what they share: the study's MLflow parent run around all of them (:func:`study_tracking`, FAILED on
 an error), worker processes with one progress line (:meth:`Study.in_workers`), the report folder
 written through a temporary folder so that it appears whole (:func:`uavfuse.staging.staged_dir`), the
-``kind=<name>`` MLflow run that holds it, and the closing summary line (:class:`StudyResult`).
+``kind=<name>`` MLflow run that holds it, the closing summary line (:class:`StudyResult`) and the wall
+time per phase (:mod:`uavfuse.studies.phases`: every step, and the parts timed by :meth:`Study.phase`,
+:meth:`Study.progress` and :meth:`Study.in_workers`).
 
 - :meth:`~Study.check`: the config, the dataset and the trained seeds the study opens, before any work
   and before its MLflow run opens (a ``UavfuseError`` naming the key or the missing part);
@@ -19,6 +21,7 @@ Under a Hydra multirun (``-m``) a job stops after :meth:`~Study.evaluate`: the s
 
 from __future__ import annotations
 
+import contextlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -29,6 +32,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.console import ProgressLine, say
 from uavfuse.staging import staged_dir
+from uavfuse.studies.phases import Phases
 from uavfuse.workflow.datasets import check_dataset
 from uavfuse.workflow.mlflow_runs import Tracking, in_multirun, log_report_run, study_tracking
 from uavfuse.workflow.workers import run_in_workers
@@ -66,6 +70,8 @@ class Study(ABC):
     def __init__(self, cfg: DictConfig) -> None:
         self.cfg = cfg
         self.tracking: Tracking | None = None  # the study's MLflow tracking while it runs
+        self.phases = Phases()
+        self._step = ""  # the step running now: the parent of the phases timed inside it
 
     def check(self) -> None:
         """What this study needs of the config and the data (default: a usable dataset)."""
@@ -84,12 +90,38 @@ class Study(ABC):
         """The report of ``evaluated``; what it returns has a ``summary()`` for the console."""
 
     def run(self) -> Any:
-        """check → build → evaluate → report under the study's parent run (None: a sweep's job)."""
-        self.check()
-        with study_tracking(self.cfg) as tracking:
-            self.tracking = tracking
-            evaluated = self.evaluate(self.build())
-            return None if in_multirun() else self.report(evaluated)
+        """check → build → evaluate → report under the study's parent run (None: a sweep's job). With
+        ``profile=true`` the wall time per phase is printed at the end (:mod:`uavfuse.studies.phases`)."""
+        result = None
+        with contextlib.ExitStack() as stack:
+            with self.step("check"):
+                self.check()
+            with self.step("tracking"):
+                self.tracking = stack.enter_context(study_tracking(self.cfg))
+            with self.step("build"):
+                built = self.build()
+            with self.step("evaluate"):
+                evaluated = self.evaluate(built)
+            if not in_multirun():
+                with self.step("report"):
+                    result = self.report(evaluated)
+        if self.cfg.get("profile"):
+            say(f"[{self.title}] wall time per phase\n{self.phases.table()}")
+        return result
+
+    @contextlib.contextmanager
+    def step(self, name: str) -> Iterator[None]:
+        """Time the block as the top-level phase ``name``; phases timed inside it are its parts."""
+        self._step = name
+        try:
+            with self.phases.time(name):
+                yield
+        finally:
+            self._step = ""
+
+    def phase(self, name: str) -> contextlib.AbstractContextManager[None]:
+        """Time the block as the part ``name`` of the step running now."""
+        return self.phases.time(f"{self._step}/{name}" if self._step else name)
 
     def say(self, stage: str, text: str) -> None:
         """One console line: ``[<title>] <stage>  <text>``."""
@@ -97,22 +129,24 @@ class Study(ABC):
 
     def progress(self, stage: str, items: Sequence[T], unit: str) -> Iterator[T]:
         """``items`` one by one, with one progress line for ``stage``."""
-        line = ProgressLine(self.title, stage, len(items), unit, min_seconds=PROGRESS_SECONDS)
-        line.start()
-        for done, item in enumerate(items, start=1):
-            yield item
-            line.update(done)
-        line.finish(len(items))
+        with self.phase(stage):
+            line = ProgressLine(self.title, stage, len(items), unit, min_seconds=PROGRESS_SECONDS)
+            line.start()
+            for done, item in enumerate(items, start=1):
+                yield item
+                line.update(done)
+            line.finish(len(items))
 
     def in_workers(
         self, stage: str, fn: Callable[..., Any], tasks: Sequence[tuple], workers: int, unit: str
     ) -> list[Any]:
         """``fn(*task)`` for every task in ``workers`` processes, with one progress line for ``stage``;
         results in task order."""
-        line = ProgressLine(self.title, stage, len(tasks), unit, min_seconds=PROGRESS_SECONDS)
-        line.start()
-        results = run_in_workers(fn, tasks, max(1, workers), on_done=line.update)
-        line.finish(len(tasks))
+        with self.phase(stage):
+            line = ProgressLine(self.title, stage, len(tasks), unit, min_seconds=PROGRESS_SECONDS)
+            line.start()
+            results = run_in_workers(fn, tasks, max(1, workers), on_done=line.update)
+            line.finish(len(tasks))
         return results
 
 

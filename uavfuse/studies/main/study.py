@@ -17,6 +17,7 @@ train the (seed, modality) streams side by side, the CPU's cores split between t
 from __future__ import annotations
 
 import functools
+import time
 from dataclasses import dataclass
 
 from omegaconf import DictConfig, OmegaConf
@@ -71,31 +72,58 @@ class MainStudy(Study):
     title = "study"
 
     def check(self) -> None:
-        self.phase = check_phase(self.cfg)
+        self.sweep_phase = check_phase(self.cfg)
         if not in_multirun():
-            ensure_dataset(self.cfg)
+            with self.phase("dataset"):
+                ensure_dataset(self.cfg)
 
     def build(self) -> dict[int, SeedArtifacts]:
         """Every seed's trained streams, records and gates (trained when missing, unless read-only)."""
-        store = ArtifactStore(self.cfg.paths.artifacts, read_only=self.phase == "eval")
+        started = time.time()
+        store = ArtifactStore(self.cfg.paths.artifacts, read_only=self.sweep_phase == "eval")
         cfg = nested_training(self.cfg, self.tracking)
-        build_streams(cfg, store)
+        with self.phase("train streams"):
+            build_streams(cfg, store)
         encodings = gate_encodings(eval_config(cfg))
-        return {int(seed): _seed_artifacts(cfg, int(seed), store, encodings) for seed in cfg.seeds}
+        with self.phase("records and gates"):
+            built = {int(seed): _seed_artifacts(cfg, int(seed), store, encodings) for seed in cfg.seeds}
+        self._worker_phases(built, started)
+        return built
+
+    def _worker_phases(self, built: dict[int, SeedArtifacts], since: float) -> None:
+        """The parts measured where they ran, for the artifacts built by this run (finished after
+        ``since``, epoch seconds): each stage's training per stream, each split's record inference,
+        summed over seeds."""
+        for seed, seed_artifacts in built.items():
+            trained = TrainedSeed.open(self.cfg.paths.artifacts, self.cfg.study, seed)
+            for modality in self.cfg.modalities:
+                for stage, artifact in trained.stages(modality).items():
+                    if artifact.path.stat().st_mtime >= since:
+                        seconds = artifact.meta["result"]["train_seconds"]
+                        self.phases.add(f"build/train streams/{stage} {modality}", seconds)
+            for split, by_modality in seed_artifacts.records.items():
+                for artifact in by_modality.values():
+                    if artifact.path.stat().st_mtime >= since:
+                        seconds = artifact.meta["result"]["seconds"]
+                        self.phases.add(f"build/records and gates/records {split}", seconds)
 
     def evaluate(self, built: dict[int, SeedArtifacts]) -> BenchResult | None:
         """Every evaluation job as a child run of the study's parent; then the bench when enabled."""
         cfg = self.cfg
         jobs = eval_jobs(cfg.seeds, eval_config(cfg))
         for seed, seed_artifacts in built.items():
-            load_splits = functools.cache(functools.partial(paired_splits, seed_artifacts))  # read if needed
-            seed_jobs = [j for j in jobs if j.seed == seed]
-            runs = [run_evaluation(cfg, job, seed_artifacts, self.tracking, load_splits) for job in seed_jobs]
+            with self.phase("evaluations"):
+                load_splits = functools.cache(functools.partial(paired_splits, seed_artifacts))  # on use
+                seed_jobs = [j for j in jobs if j.seed == seed]
+                runs = [
+                    run_evaluation(cfg, job, seed_artifacts, self.tracking, load_splits) for job in seed_jobs
+                ]
             ran = sum(run is not None for run in runs)
             say(f"[seed {seed}] evaluations  {ran} run, {len(seed_jobs) - ran} already in MLflow (skipped)")
         if in_multirun() or not cfg.bench.enabled:
             return None
-        return bench_study(cfg, self.tracking)
+        with self.phase("bench"):
+            return bench_study(cfg, self.tracking)
 
     def report(self, bench: BenchResult | None) -> MainResult:
         """``reports/<study>/`` rebuilt from the study's MLflow runs (when ``report.enabled``)."""
