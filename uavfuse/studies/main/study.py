@@ -91,9 +91,9 @@ class MainStudy(Study):
         return built
 
     def _worker_phases(self, built: dict[int, SeedArtifacts], since: float) -> None:
-        """The parts measured where they ran, for the artifacts built by this run (finished after
-        ``since``, epoch seconds): each stage's training per stream, each split's record inference,
-        summed over seeds."""
+        """The parts measured where they ran (the stream workers), for the artifacts built by this run
+        (finished after ``since``, epoch seconds): each stage's training per stream and each split's
+        record inference, summed over seeds and streams."""
         for seed, seed_artifacts in built.items():
             trained = TrainedSeed.open(self.cfg.paths.artifacts, self.cfg.study, seed)
             for modality in self.cfg.modalities:
@@ -105,7 +105,7 @@ class MainStudy(Study):
                 for artifact in by_modality.values():
                     if artifact.path.stat().st_mtime >= since:
                         seconds = artifact.meta["result"]["seconds"]
-                        self.phases.add(f"build/records and gates/records {split}", seconds)
+                        self.phases.add(f"build/train streams/records {split}", seconds)
 
     def evaluate(self, built: dict[int, SeedArtifacts]) -> BenchResult | None:
         """Every evaluation job as a child run of the study's parent; then the bench when enabled."""
