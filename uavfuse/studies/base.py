@@ -129,25 +129,28 @@ class Study(ABC):
 
     def progress(self, stage: str, items: Sequence[T], unit: str) -> Iterator[T]:
         """``items`` one by one, with one progress line for ``stage``."""
-        with self.phase(stage):
-            line = ProgressLine(self.title, stage, len(items), unit, min_seconds=PROGRESS_SECONDS)
-            line.start()
+        with self._progress_line(stage, len(items), unit) as line:
             for done, item in enumerate(items, start=1):
                 yield item
                 line.update(done)
-            line.finish(len(items))
 
     def in_workers(
         self, stage: str, fn: Callable[..., Any], tasks: Sequence[tuple], workers: int, unit: str
     ) -> list[Any]:
         """``fn(*task)`` for every task in ``workers`` processes, with one progress line for ``stage``;
         results in task order."""
+        with self._progress_line(stage, len(tasks), unit) as line:
+            return run_in_workers(fn, tasks, max(1, workers), on_done=line.update)
+
+    @contextlib.contextmanager
+    def _progress_line(self, stage: str, total: int, unit: str) -> Iterator[ProgressLine]:
+        """The block timed as the part ``stage`` of the running step, with its progress line (started,
+        finished after ``total`` ``unit``)."""
         with self.phase(stage):
-            line = ProgressLine(self.title, stage, len(tasks), unit, min_seconds=PROGRESS_SECONDS)
+            line = ProgressLine(self.title, stage, total, unit, min_seconds=PROGRESS_SECONDS)
             line.start()
-            results = run_in_workers(fn, tasks, max(1, workers), on_done=line.update)
-            line.finish(len(tasks))
-        return results
+            yield line
+            line.finish(total)
 
 
 class FolderStudy(Study):
