@@ -2,10 +2,9 @@
 SHELL := /bin/bash
 VENV ?= .venv
 PY := $(VENV)/bin/python
-PIP := $(VENV)/bin/pip
-# The torch build to install first. The default takes the CPU wheel where one is provided locally
-# and PyPI's default (CUDA) build elsewhere; on a GPU cluster pick a CUDA index explicitly, e.g.
-#   make setup TORCH_INDEX=https://download.pytorch.org/whl/cu124
+# The torch build to install first (scripts/setup-venv.sh): a local wheel where pip's find-links
+# provide one, else the build for this machine's accelerator; or pick a CUDA index explicitly, e.g.
+#   make setup TORCH_INDEX=https://download.pytorch.org/whl/cu126
 TORCH_SPEC ?= torch==2.13.0
 TORCH_INDEX ?=
 PYTEST_ARGS ?=
@@ -20,11 +19,8 @@ UI_PORT ?= 5000
 help: ## Show this help
 	@awk 'BEGIN {FS = ":.*## "} /^[a-zA-Z_-]+:.*## / {printf "  \033[36m%-10s\033[0m %s\n", $$1, $$2}' $(MAKEFILE_LIST)
 
-$(VENV)/.installed: pyproject.toml
-	python3 -m venv $(VENV)
-	$(PIP) install --quiet --upgrade pip
-	$(PIP) install --quiet "$(TORCH_SPEC)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
-	$(PIP) install --quiet -e '.[dev]'
+$(VENV)/.installed: pyproject.toml scripts/setup-venv.sh
+	VENV=$(VENV) TORCH_SPEC="$(TORCH_SPEC)" TORCH_INDEX="$(TORCH_INDEX)" scripts/setup-venv.sh
 	touch $@
 
 .PHONY: setup
