@@ -32,6 +32,7 @@ TEST_WORKERS ?= auto
 
 .PHONY: test
 test: $(VENV)/.installed ## Run the test suite (unit, property and smoke tests), one file per worker process
+	$(PY) -m compileall -q uavfuse tests  # every worker then reads bytecode, whatever PYTHONDONTWRITEBYTECODE says
 	OMP_NUM_THREADS=1 $(PY) -m pytest -q -m "not benchmark" -n $(TEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 .PHONY: run

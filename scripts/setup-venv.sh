@@ -19,7 +19,7 @@ torch_index=${TORCH_INDEX:-}
 
 python3 -m venv "$venv"
 "$venv/bin/pip" install --quiet --quiet --disable-pip-version-check 'uv>=0.7.14,<1'
-install=("$venv/bin/uv" pip install --quiet --python "$venv/bin/python")
+install=("$venv/bin/uv" pip install --quiet --compile-bytecode --python "$venv/bin/python")
 
 # pip's find-links folders, from its config files and environment (space-separated lists).
 find_links=()

@@ -23,6 +23,7 @@ composes a study without loading the training framework.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -452,9 +453,10 @@ def check_study_config(cfg: DictConfig) -> None:
             raise ConfigError(f"{key}: {err}") from None
 
 
+@functools.cache
 def register_configs() -> None:
     """Register :class:`StudyConfig` as ``study_schema``, :class:`DetectConfig` as ``detect_schema`` and
-    the synthetic generator's schemas."""
+    the synthetic generator's schemas, once per process (storing a schema costs about 0.4 s)."""
     from hydra.core.config_store import ConfigStore
 
     register_synth_configs()

@@ -26,7 +26,7 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mlflow
 from hydra.core.hydra_config import HydraConfig
@@ -36,10 +36,13 @@ from mlflow.tracking import MlflowClient
 from mlflow.utils.mlflow_tags import MLFLOW_DATASET_CONTEXT, MLFLOW_PARENT_RUN_ID, MLFLOW_RUN_NAME
 from omegaconf import DictConfig
 
-from uavfuse.bench import BenchResult
 from uavfuse.evaluation import Evaluation
 from uavfuse.report import figures as report_figures
 from uavfuse.workflow.artifacts import Artifact
+from uavfuse.workflow.mlflow_db import prepare_database
+
+if TYPE_CHECKING:  # the bench imports torch; logging its result does not need it
+    from uavfuse.bench import BenchResult
 
 REQUESTED_AT = "requested_at"
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
@@ -67,7 +70,9 @@ def git_sha() -> str:
 
 def ensure_experiment(tracking_uri: str, name: str, artifact_location: str | Path | None = None) -> str:
     """Create (or find) the experiment and its database; returns the experiment id. Call once before
-    parallel jobs start so they never race to create the schema."""
+    parallel jobs start so they never race to create the schema (a new sqlite database is a copy of a
+    migrated one, :func:`~uavfuse.workflow.mlflow_db.prepare_database`)."""
+    prepare_database(tracking_uri)
     client = MlflowClient(tracking_uri)
     found = client.get_experiment_by_name(name)
     if found is not None:

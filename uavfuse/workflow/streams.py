@@ -29,10 +29,10 @@ def build_stream(
 ) -> tuple[dict[str, Artifact], dict[str, Artifact]]:
     """One stream's stages, then its records on every split (reused if present): ``({stage: artifact},
     {split: records})``."""
-    scfg = stream_cfg(cfg, modality)
-    stages = train_stream(scfg, modality, seed, store)
+    settings = parse_settings(stream_cfg(cfg, modality))  # once: parsing costs a tenth of a second
+    stages = train_stream(settings, modality, seed, store)
     weights = stages["evidential"]
-    return stages, {split: infer_stream(scfg, modality, split, weights, store) for split in SPLITS}
+    return stages, {split: infer_stream(settings, modality, split, weights, store) for split in SPLITS}
 
 
 def stream_is_built(cfg: DictConfig, modality: str, seed: int, store: ArtifactStore) -> bool:

@@ -393,7 +393,7 @@ def _fit_detector_stage(
 
 
 def train_stream(
-    cfg: DictConfig | Mapping[str, Any],
+    cfg: DictConfig | Mapping[str, Any] | Settings,
     modality: str,
     seed: int,
     store: ArtifactStore,

@@ -16,6 +16,7 @@ to ``<root>/synth.json``; ``register_configs`` puts the schemas into Hydra's Con
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -226,8 +227,10 @@ class SynthAppConfig:
     num_workers: int = 2
 
 
+@functools.cache
 def register_configs() -> None:
-    """Register the app schema (``data_synth_schema``) and the group schema (``synth/schema``)."""
+    """Register the app schema (``data_synth_schema``) and the group schema (``synth/schema``), once per
+    process."""
     from hydra.core.config_store import ConfigStore
 
     cs = ConfigStore.instance()
