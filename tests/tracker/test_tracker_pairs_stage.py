@@ -67,6 +67,7 @@ def _loss(tracker, pairs):
     return siamcar_loss(out, tracker_targets(box, DETECTOR))["total"].item()
 
 
+@pytest.mark.slow  # trains a tracker stage
 def test_the_siamcar_phase_lowers_its_loss_and_keeps_the_backbone(pairs):
     tracker = _tracker(gaussian=True, evidential=True)
     backbone = [p.detach().clone() for p in tracker.backbone.parameters()]
@@ -85,6 +86,7 @@ def test_the_siamcar_phase_lowers_its_loss_and_keeps_the_backbone(pairs):
     )
 
 
+@pytest.mark.slow  # trains a tracker stage
 @pytest.mark.parametrize("phase", ["gaussian", "evidential"])
 def test_the_uncertainty_phases_train_only_their_head(pairs, phase):
     tracker = _tracker(gaussian=True, evidential=True)
@@ -109,6 +111,7 @@ def test_a_phase_needs_its_head_and_a_known_name():
         TrackerStageConfig(phase="drift")
 
 
+@pytest.mark.slow  # trains a tracker stage
 def test_the_verify_phase_learns_to_tell_the_target_from_a_drifted_box(pairs):
     torch.manual_seed(0)  # a plain stride-8 conv: a random YOLOv5's features fade to constants by P3
     backbone = torch.nn.Sequential(torch.nn.Conv2d(3, 16, STRIDE, STRIDE), torch.nn.SiLU())

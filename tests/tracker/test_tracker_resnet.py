@@ -173,6 +173,7 @@ def test_bad_checkpoints_name_the_file_and_key_and_change_nothing(tmp_path):
     assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())
 
 
+@pytest.mark.slow  # trains a tracker stage
 def test_the_backbone_trains_only_from_its_epoch_at_its_scale(tmp_path):
     root = write_tiny_split(tmp_path / "data")
     pairs = TrackingPairs(

@@ -12,10 +12,14 @@ from uavfuse.workflow.mlflow_runs import ensure_experiment
 
 
 def schema(path) -> tuple:
-    """(tables with their columns, the migration version, the experiments) of a tracking database."""
+    """(each table's columns: name, type, not null, primary key; the migration version; the experiments)
+    of a tracking database."""
     with sqlite3.connect(path) as db:
-        tables = db.execute("SELECT name, sql FROM sqlite_master WHERE type = 'table' ORDER BY name")
-        tables = tables.fetchall()
+        names = [row[0] for row in db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")]
+        tables = {
+            name: sorted(tuple(col[1:4]) + (col[5],) for col in db.execute(f'PRAGMA table_info("{name}")'))
+            for name in sorted(names)
+        }
         version = db.execute("SELECT version_num FROM alembic_version").fetchall()
         experiments = db.execute("SELECT experiment_id, name, artifact_location FROM experiments").fetchall()
     db.close()
