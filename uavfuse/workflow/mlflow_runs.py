@@ -41,7 +41,7 @@ from uavfuse.report import figures as report_figures
 from uavfuse.workflow.artifacts import Artifact
 from uavfuse.workflow.mlflow_db import prepare_database
 
-if TYPE_CHECKING:  # the bench imports torch; logging its result does not need it
+if TYPE_CHECKING:  # an annotation only
     from uavfuse.bench import BenchResult
 
 REQUESTED_AT = "requested_at"
