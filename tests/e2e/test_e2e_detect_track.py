@@ -9,19 +9,12 @@ import sys
 
 import pandas as pd
 import pytest
-from smoke_study import artifact_dirs, first_test_sequence, in_study, new_stages, runs, smoke_study_copy
+from smoke_study import artifact_dirs, first_test_sequence, new_stages, runs
 from study_factory import run_cli as uavfuse
 
 from uavfuse.workflow.artifacts import ArtifactStore
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope="module")
-def main_job(tmp_path_factory):
-    """A copy of the shared smoke study, the console script working on it."""
-    with in_study(smoke_study_copy(tmp_path_factory)) as root:
-        yield root
 
 
 @pytest.fixture(scope="module")

@@ -8,17 +8,10 @@ import json
 
 import pandas as pd
 import pytest
-from smoke_study import all_runs, artifact_dirs, in_study, runs, smoke_study_copy
+from smoke_study import all_runs, artifact_dirs, runs
 from study_factory import run_cli as uavfuse
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope="module")
-def main_job(tmp_path_factory):
-    """A copy of the shared smoke study, the console script working on it."""
-    with in_study(smoke_study_copy(tmp_path_factory)) as root:
-        yield root
 
 
 def test_a_rerun_with_nothing_to_do_adds_no_run_and_changes_no_artifact(main_job, capsys):

@@ -5,17 +5,10 @@ and writes its report.
 
 import pandas as pd
 import pytest
-from smoke_study import artifact_dirs, in_study, new_stages, runs, smoke_study_copy
+from smoke_study import artifact_dirs, new_stages, runs
 from study_factory import run_cli as uavfuse
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope="module")
-def main_job(tmp_path_factory):
-    """A copy of the shared smoke study, the console script working on it."""
-    with in_study(smoke_study_copy(tmp_path_factory)) as root:
-        yield root
 
 
 ROBUSTNESS = (

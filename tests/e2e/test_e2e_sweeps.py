@@ -6,17 +6,10 @@ On a copy of the session's shared smoke study (``smoke_study``).
 
 import pandas as pd
 import pytest
-from smoke_study import artifact_dirs, in_study, runs, smoke_study_copy
+from smoke_study import artifact_dirs, runs
 from study_factory import run_cli as uavfuse
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture(scope="module")
-def main_job(tmp_path_factory):
-    """A copy of the shared smoke study, the console script working on it."""
-    with in_study(smoke_study_copy(tmp_path_factory)) as root:
-        yield root
 
 
 def test_smoke_sweep_children_mean_std_and_idempotent_rerun(main_job):
