@@ -7,12 +7,13 @@ files only select a group option (``model=tiny``, ``train=demo``, …) or overri
 of code built from a plain mapping (``StreamDataModule(dict(root=...))``, ``parse_settings``) are these
 same dataclasses. Groups: ``data`` (:class:`~uavfuse.data.stream_config.StreamDataConfig`), ``model``,
 ``train``, ``trainer``, ``logger``, ``eval``, ``dataset`` (with ``synth``), ``bench``, ``report``,
-``plan``, ``degrade``, ``robustness``, ``detect_track``, ``paths``; root keys ``task``, ``study``, ``seeds``,
+``stats`` (:class:`~uavfuse.evaluation.statistics.StatsConfig`), ``plan``, ``degrade``, ``robustness``,
+``detect_track``, ``paths``; root keys ``task``, ``study``, ``seeds``,
 ``modalities``, ``stream_workers``, ``img_size``, ``stream_overrides``, ``phase``.
 
 Struct mode cannot check the keys of a mapping-typed value, which an experiment file may extend freely:
 :func:`check_study_config`, run on the composed config before any work, checks those (``modalities``,
-``img_size``, ``stream_overrides``, ``degrade.corruptions``, the synthetic configs'
+``img_size``, ``stream_overrides``, ``degrade.corruptions``, the ``stats`` values, the synthetic configs'
 ``attributes.tc_contrast``). ``logger.tags`` is free-form by design. Reading a composed study config:
 :func:`stream_cfg` (the config one stream sees), :func:`stream_group` (one group of it),
 :func:`group_config` (a group as its dataclass) and :func:`eval_config` (the checked ``eval`` group).
@@ -38,6 +39,7 @@ from uavfuse.degrade import SCOPES
 from uavfuse.detector.precision import check_precision
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import check_acc_variant, check_theta
+from uavfuse.evaluation.statistics import StatsConfig, stats_config
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import METHODS
 from uavfuse.names import MODALITIES
@@ -308,6 +310,7 @@ class StudyConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     bench: BenchConfig = field(default_factory=BenchConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
+    stats: StatsConfig = field(default_factory=StatsConfig)
     plan: PlanConfig = field(default_factory=PlanConfig)
     degrade: DegradeConfig = field(default_factory=DegradeConfig)
     robustness: RobustnessConfig = field(default_factory=RobustnessConfig)
@@ -446,6 +449,8 @@ def check_study_config(cfg: DictConfig) -> None:
     for modality in cfg.stream_overrides or ():
         stream_overrides(cfg, modality)
     _known_keys("degrade.corruptions", cfg.degrade.corruptions, SCOPES, "scope")
+    if "stats" in cfg:
+        stats_config(cfg.stats)
     for key in SYNTH_KEYS:
         try:
             validate_config(as_synth_config(OmegaConf.select(cfg, key)))

@@ -19,6 +19,7 @@ import pytest
 from mlflow.entities import Metric
 
 from uavfuse.errors import ConfigError, DatasetError
+from uavfuse.metrics import average_precision_from_iou
 from uavfuse.report import build_report, collect_runs, select_runs
 from uavfuse.report.collect import fetch_csvs
 
@@ -58,6 +59,18 @@ def metrics_of(method: str, seed: int, splits=("val", "test"), shift: float = 0.
     return out
 
 
+SEQUENCES = [f"seq{i}" for i in range(6)]
+OFFSETS = np.array([-0.05, -0.03, -0.01, 0.01, 0.03, 0.05])  # sum to 0: the split's value is their mean
+
+
+def candidates_of(method: str, seed: int) -> pd.DataFrame:
+    rng = np.random.default_rng([seed, len(method)])
+    return pd.DataFrame(
+        {"sequence": [SEQUENCES[i % 6] for i in range(30)], "score": rng.uniform(0, 1, 30).round(2),
+         "hit": rng.uniform(0, 1, 30) < BASE[method]}
+    )  # fmt: skip
+
+
 def artifacts_of(method: str, seed: int) -> dict[str, pd.DataFrame]:
     f = np.linspace(0, 1, 11)
     bins = np.arange(10) / 10
@@ -78,7 +91,13 @@ def artifacts_of(method: str, seed: int) -> dict[str, pd.DataFrame]:
         "curves/theta_sweep_val.csv": pd.DataFrame(
             {"theta": theta, "acc": 0.7 - 0.1 * (theta < 0.3) + 0.01 * seed}
         ),
+        "tables/candidates_test.csv": candidates_of(method, seed),
     }
+    for split in ("val", "test"):
+        out[f"tables/per_sequence_{split}.csv"] = pd.DataFrame(
+            {"sequence": SEQUENCES, "acc": value(method, seed, split, "acc") + OFFSETS,
+             "iou_sum": 10 * (value(method, seed, split, "miou") + OFFSETS), "present": 10}
+        )  # fmt: skip
     if method in ("ir", "rgb", "dbf"):
         subsets = ["ALL", "TC", "FM", "OC", "TC:easy", "TC:hard"]
         out["tables/attributes_test.csv"] = pd.DataFrame(
@@ -214,7 +233,7 @@ def cell(frame: pd.DataFrame, **where) -> pd.Series:
 
 def test_every_table_in_all_three_formats(study):
     for result in (study["result"], study["bare"]):
-        assert len(result.tables) == 10
+        assert len(result.tables) == 11
         for key in result.tables:
             tex = read(result, key, "tex")
             assert all(s in tex for s in (r"\begin{tabular}", r"\toprule", r"\midrule", r"\bottomrule"))
@@ -460,3 +479,70 @@ def test_experiment_without_runs_reports_every_table_as_empty(study, tmp_path):
     for key in result.tables:
         assert "note" in read(result, key, "csv").columns
     assert result.figures == () and result.logged_to is None
+
+
+def test_differences_rows_intervals_and_verdicts(study):
+    diff = read(study["result"], "differences", "csv")
+    assert set(diff.columns) >= {
+        "split",
+        "metric",
+        "arm_a",
+        "arm_b",
+        "mean",
+        "ci_lo",
+        "ci_hi",
+        "q",
+        "verdict",
+    }
+    fused = diff[diff.comparison == "fused vs better single"]
+    # IR is the better single stream on val for every metric (BASE 0.8 against 0.7); DBF and DMS against it
+    assert set(fused.arm_b) == {"ir/1.0/vacuous"}
+    assert set(fused.arm_a) == {"dbf/1.0/vacuous", "dms/1.0/vacuous"}
+    acc = cell(fused, arm_a="dbf/1.0/vacuous", metric="acc")
+    # every (seed, sequence) cell differs by exactly 0.85 − 0.8: a zero-width interval and p = 0
+    assert acc["mean"] == pytest.approx(0.05) and acc["ci_lo"] == pytest.approx(0.05)
+    assert acc["ci_hi"] == pytest.approx(0.05) and acc["verdict"] == "better"
+    assert acc["q"] == pytest.approx(6 * 2 / 4001)  # m = 6 ≤ Bα/20: p from the bootstrap, 2/(B + 1), Holm × 6
+    ap = cell(fused, arm_a="dms/1.0/vacuous", metric="ap50")
+    by_seed = []
+    for seed in (0, 1):
+        a, b = candidates_of("dms", seed), candidates_of("ir", seed)
+        by_seed.append(
+            average_precision_from_iou(a.hit.astype(float), a.score, 60, [0.5])[0]
+            - average_precision_from_iou(b.hit.astype(float), b.score, 60, [0.5])[0]
+        )
+    assert ap["mean"] == pytest.approx(np.mean(by_seed), abs=1e-12)
+    assert ap["ci_lo"] <= ap["mean"] <= ap["ci_hi"]
+    for r in diff.to_dict("records"):  # every verdict agrees with its row
+        if r["verdict"] == "better":
+            assert r["ci_lo"] > 0 and r["q"] < 0.05
+        if r["verdict"] == "equivalent":
+            assert -0.01 <= r["ci_lo"] and r["ci_hi"] <= 0.01
+    # the λ = 0.5 and objectness runs log no per-sequence numbers: no row for them
+    assert set(diff.comparison) == {"fused vs better single"}
+    md = read(study["result"], "differences", "md")
+    assert "Holm-adjusted over the m = 6" in md and "two-way bootstrap" in md
+    assert "DBF − IR (the better single stream on val), test acc = +0.0500" in study["result"].summary()
+
+
+def test_per_sequence_numbers_recompute_the_split_values(study):
+    per = pd.read_csv(study["result"].out_dir / "per_sequence.csv")
+    assert list(per.columns) == [
+        "split",
+        "method",
+        "lambda",
+        "encoding",
+        "seed",
+        "sequence",
+        "metric",
+        "value",
+    ]
+    acc = per[(per.metric == "acc") & (per.split == "test")]
+    means = acc.groupby(["method", "seed"])["value"].mean()
+    assert means["dbf", 1] == pytest.approx(value("dbf", 1, "test", "acc"))
+    assert set(per.metric) == {"acc", "miou", "present_frames"}
+
+
+def test_a_study_without_per_sequence_numbers_says_so(study):
+    text = read(study["bare"], "differences", "md")
+    assert "rerun the evaluations" in text

@@ -6,6 +6,10 @@ the same θ is applied unchanged on test. The result is what an MLflow evaluatio
 sparsification curve, reliability data, θ-sweep curve (val), attribute breakdown and, for single
 streams, the size-stratified σ̂² table and σ̂² samples by outcome.
 
+Per split, ``tables/per_sequence_<split>`` (Acc, Σ IoU and present frames per sequence) and
+``tables/candidates_<split>`` (every ranked box: sequence, score, hit at IoU 0.5) are what the statistics
+of comparisons (:mod:`uavfuse.evaluation.statistics`) resample.
+
 ``<split>/fps`` (when the streams' inference times are given): frames per second of the whole
 method, ``1 / (Σ_m t_m + t_fusion)`` with t_m the seconds per frame of stream m's record inference
 over the split (decoding, letterbox, forward, post-processing; see ``uavfuse.workflow.inference``) and
@@ -21,6 +25,7 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+import numpy as np
 import pandas as pd
 
 from uavfuse.errors import ConfigError, DatasetError
@@ -32,6 +37,7 @@ from uavfuse.evaluation.analyses import (
 )
 from uavfuse.evaluation.scoring import (
     THETA_GRID,
+    acc_per_sequence,
     belief_calibration,
     calibrate_theta,
     check_acc_variant,
@@ -46,6 +52,7 @@ from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import validate_records
 
 CALIBRATION_SPLIT = "val"
+AP50_IOU = 0.5
 
 
 @dataclass
@@ -74,6 +81,37 @@ def _reliability_table(out, scored) -> pd.DataFrame:
             "confidence": c.bin_confidence,
             "accuracy": c.bin_accuracy,
             "count": c.bin_count,
+        }
+    )
+
+
+def _per_sequence_table(out, scored, paired: PairedFrames, theta: float, variant: str) -> pd.DataFrame:
+    """Per sequence: ``acc`` (the split's Acc is their mean), ``iou_sum`` (Σ IoU of the emitted boxes
+    over present frames) and ``present`` (present frames; the split's mIoU is Σ iou_sum / Σ present)."""
+    n = len(paired.sequences)
+    present = scored.present
+    emitted_iou = np.where(out.emitted(theta), scored.iou, 0.0)
+    seq = paired.sequence_id[present]
+    return pd.DataFrame(
+        {
+            "sequence": list(paired.sequences),
+            "acc": acc_per_sequence(out, scored, paired, theta, variant),
+            "iou_sum": np.bincount(seq, weights=emitted_iou[present], minlength=n),
+            "present": np.bincount(seq, minlength=n),
+        }
+    )
+
+
+def _candidates_table(out, scored, paired: PairedFrames) -> pd.DataFrame:
+    """The frames AP ranks, in frame order: ``sequence``, ``score`` and ``hit`` (IoU ≥ 0.5 with the GT of
+    the box's modality), so AP@0.5 can be recomputed on resampled sequences."""
+    cand = out.has_box
+    iou = np.where(scored.source_present, scored.iou, 0.0)[cand]
+    return pd.DataFrame(
+        {
+            "sequence": np.asarray(paired.sequences, dtype=object)[paired.sequence_id[cand]],
+            "score": out.score[cand],
+            "hit": iou >= AP50_IOU,
         }
     )
 
@@ -118,6 +156,10 @@ def evaluate_method(
         if stream_seconds is not None and split in stream_seconds:
             metrics["fps"] = _fps(out, fusion_seconds[split], stream_seconds[split])
         result.metrics.update({f"{split}/{k}": v for k, v in metrics.items()})
+        result.tables[f"tables/per_sequence_{split}"] = _per_sequence_table(
+            out, sc, paired, theta_value, acc_variant
+        )
+        result.tables[f"tables/candidates_{split}"] = _candidates_table(out, sc, paired)
         result.tables[f"curves/sparsification_{split}"] = _sparsification_table(out, sc, theta_value)
         result.tables[f"curves/reliability_{split}"] = _reliability_table(out, sc)
         attributes = attribute_breakdown(out, sc, paired, theta_value, acc_variant)

@@ -37,13 +37,15 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-import pandas as pd
 
 from uavfuse.errors import ConfigError
 from uavfuse.metrics.detection import COCO_RECALL_THRESHOLDS
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 VERDICTS = ("better", "worse", "equivalent", "inconclusive")
 CORRECTIONS = ("holm", "bh")
@@ -341,6 +343,8 @@ class Family:
 
 def decide(estimates: Sequence[Estimate], config: StatsConfig) -> Family:
     """p, q (adjusted over these comparisons, one family) and the verdict of each estimate."""
+    import pandas as pd  # here, so that the config schema (which holds StatsConfig) loads no pandas
+
     m = sum(np.isfinite(e.mean) for e in estimates)
     from_bootstrap = bootstrap_p_allowed(config, m)
     p = [p_value(e, from_bootstrap) for e in estimates]

@@ -6,6 +6,7 @@ Layout of the output folder::
     missing_runs.csv     expected-but-absent and not-FINISHED runs (collect.missing_runs)
     superseded_runs.csv  FINISHED runs not counted: their table cell has a more recently requested run
     vs_study.{md,csv}    the study's headline numbers beside ours (same metric, split and method)
+    per_sequence.csv     every counted run's per-sequence Acc, mIoU and present frames (report.differences)
     tables/<key>.{csv,md,tex}
     figures/<name>.png
 
@@ -25,6 +26,7 @@ from pathlib import Path
 import mlflow
 import pandas as pd
 
+from uavfuse.evaluation.statistics import StatsConfig
 from uavfuse.staging import staged_dir
 
 from . import figures as fig
@@ -42,6 +44,7 @@ from .collect import (
     select_runs,
     stack_csvs,
 )
+from .differences import differences, summary_lines
 from .render import to_markdown, write_table
 from .study_reference import headline_numbers
 
@@ -60,11 +63,13 @@ class ReportResult:
     tables: tuple[str, ...]
     figures: tuple[Path, ...]
     skipped: dict[str, str] = field(default_factory=dict)
+    headline: tuple[str, ...] = ()
 
     def summary(self) -> str:
         """What the console shows after a study: the detection table, where the rest is, warnings."""
         detection = self.out_dir / "tables" / "tab1_detection.md"
         lines = [detection.read_text()] if detection.is_file() else []
+        lines += list(self.headline)
         lines += [
             f"\nfull report: {self.report}",
             "browse every run: make ui   (MLflow UI on http://127.0.0.1:5000)",
@@ -323,11 +328,13 @@ def build_report(
     encoding: str = DEFAULT_ENCODING,
     theta_cls: str = DEFAULT_THETA,
     log_to_parent: bool = True,
+    stats: StatsConfig | None = None,
 ) -> ReportResult:
     """Aggregate ``experiment``'s runs at ``tracking_uri`` into ``out_dir`` (default
     ``reports/<experiment>``; module docs). ``expected``: dicts of identity tag values (seed, fusion,
     lambda, theta_cls, encoding; any subset) that must each have a FINISHED run. ``lam``,
-    ``encoding``, ``theta_cls``: the cell of tables 1–6, 8 and the figures (collect.select_runs).
+    ``encoding``, ``theta_cls``: the cell of tables 1–6, 8 and the figures (collect.select_runs);
+    ``stats``: the statistics of the differences table (default :class:`StatsConfig`).
     Raises ConfigError for a missing store or experiment or an ambiguous selection."""
     study = collect_runs(tracking_uri, experiment)
     selection = select_runs(study, lam=lam, encoding=encoding, theta_cls=theta_cls)
@@ -335,7 +342,10 @@ def build_report(
     out = Path(out_dir) if out_dir is not None else Path("reports") / experiment.replace("/", "_")
     parent = study.parent_run_id if log_to_parent else None
     with staged_dir(out) as tmp:
-        tables = _tables(study, selection)
+        diff = differences(study, selection, stats or StatsConfig())
+        tables = [*_tables(study, selection), diff.table]
+        headline = tuple(summary_lines(diff))
+        diff.per_sequence.to_csv(tmp / "per_sequence.csv", index=False)
         for table in tables:
             write_table(table, tmp / "tables")
         figure_lines, skipped = _figures(study, selection.runs, tmp / "figures")
@@ -348,6 +358,8 @@ def build_report(
             _header(study, selection, parent),
             _missing_section(missing, expected),
             _superseded_section(study),
+            "## Summary\n\n"
+            + ("".join(f"- {line}\n" for line in headline) or "No comparison could be made.\n"),
         ]
         parts.append("## Tables\n")
         for table in tables:
@@ -367,4 +379,5 @@ def build_report(
         tables=tuple(t.key for t in tables),
         figures=tuple(sorted((out / "figures").glob("*.png"))),
         skipped=skipped,
+        headline=headline,
     )

@@ -22,6 +22,7 @@ from omegaconf import DictConfig
 from uavfuse.config import EvalConfig, eval_config
 from uavfuse.evaluation import THETA_GRID, evaluate_method
 from uavfuse.evaluation.job import CALIBRATION_SPLIT
+from uavfuse.evaluation.statistics import stats_config
 from uavfuse.evaluation.version import code_version
 from uavfuse.fusion.methods import LAMBDA_METHODS, Method
 from uavfuse.names import EVAL_SPLITS
@@ -118,7 +119,11 @@ def study_report(cfg: DictConfig, expected: list[dict[str, object]] | None = Non
     if expected is None:
         expected = [job.tags for job in eval_jobs(cfg.seeds, eval_config(cfg))]
     return build_report(
-        cfg.logger.tracking_uri, cfg.study, out_dir=Path(cfg.paths.reports) / cfg.study, expected=expected
+        cfg.logger.tracking_uri,
+        cfg.study,
+        out_dir=Path(cfg.paths.reports) / cfg.study,
+        expected=expected,
+        stats=stats_config(cfg.stats),
     )
 
 

@@ -1,0 +1,343 @@
+"""The main report's paired comparisons: ``tables/differences.{csv,md,tex}`` and ``per_sequence.csv``.
+
+An *arm* is a method with its λ and encoding (``dbf/1.0/vacuous``), scored under its own rule as in
+Table 1 (single streams on their own modality's labels, fused methods on either modality's). Rows, on
+the test split for ``acc``, ``ap50`` and ``miou``:
+
+- every fused method of the selection against the better single stream, that stream chosen per metric
+  on val (the higher mean over seeds; IR on a tie);
+- each other logged λ of DBF and DBF-doc against λ = 1, at the selection's encoding;
+- each method under another logged encoding against the vacuous one, at its selected λ.
+
+``mean`` = a − b; the interval, p, q and verdict come from :mod:`uavfuse.evaluation.statistics`, the whole
+table being one family. ``per_sequence.csv`` (tidy: ``split, method, lambda, encoding, seed, sequence,
+metric, value``; metrics ``acc``, ``miou`` and ``present_frames``, so a split's Acc is the mean of ``acc``
+over sequences and its mIoU Σ miou·present_frames / Σ present_frames) lets any tool recompute the
+intervals of Acc and mIoU.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from uavfuse.evaluation.statistics import (
+    Arm,
+    Family,
+    PooledAP,
+    SeedFrames,
+    SequenceRatio,
+    StatsConfig,
+    compare,
+    describe,
+    scheme,
+    sequence_mean,
+)
+from uavfuse.names import EVAL_SPLITS, STREAM_METHODS
+
+from .collect import StudyRuns, canonical, fetch_csvs
+from .layout import DISPLAY, Block, Column, Table, Text, ordered_methods, unavailable
+
+METRICS = ("acc", "ap50", "miou")
+SPLIT = "test"
+CHOICE_SPLIT = "val"
+PER_SEQUENCE_COLUMNS = ["split", "method", "lambda", "encoding", "seed", "sequence", "metric", "value"]
+DIFFERENCE_COLUMNS = [
+    "family",
+    "comparison",
+    "split",
+    "metric",
+    "arm_a",
+    "arm_b",
+    "mean",
+    "ci_lo",
+    "ci_hi",
+    "se",
+    "p",
+    "q",
+    "verdict",
+    "n_seeds",
+    "n_sequences",
+]
+SEQUENCE_COLUMNS = ("sequence", "acc", "iou_sum", "present")
+CANDIDATE_COLUMNS = ("sequence", "score", "hit")
+RESAMPLING_NOTE = (
+    "Acc is resampled as a mean of per-sequence values, mIoU as a ratio of per-sequence sums (IoU over "
+    "present frames); AP@0.5 does not decompose by sequence and is recomputed on each replicate's frames "
+    "(every frame weighted by its sequence's draw count)."
+)
+
+
+@dataclass(frozen=True)
+class ArmKey:
+    """A method with its λ and encoding, as the runs' tags spell them."""
+
+    method: str
+    lam: str
+    encoding: str
+
+    @property
+    def label(self) -> str:
+        return f"{self.method}/{self.lam}/{self.encoding}"
+
+
+def _arm_runs(study: StudyRuns, theta_cls: str) -> dict[ArmKey, dict[int, str]]:
+    counted = study.evals[study.evals["counted"] & (study.evals["theta_cls"] == theta_cls)]
+    arms: dict[ArmKey, dict[int, str]] = {}
+    columns = ("run_id", "fusion", "lambda", "encoding", "seed")
+    for run_id, method, lam, encoding, seed in zip(*(counted[c] for c in columns), strict=True):
+        arms.setdefault(ArmKey(method, lam, encoding), {})[int(seed)] = run_id
+    return arms
+
+
+def _tables(study: StudyRuns, arms, path: str, required) -> dict[str, pd.DataFrame]:
+    ids = {run for runs in arms.values() for run in runs.values()}
+    runs = study.evals[study.evals["run_id"].isin(ids)]
+    return fetch_csvs(study, runs, path, required=required)
+
+
+def per_sequence_frame(sequence_tables: Mapping[str, pd.DataFrame], arms, split: str) -> pd.DataFrame:
+    """The tidy ``per_sequence.csv`` rows of one split (module docs)."""
+    parts = []
+    for key, runs in arms.items():
+        for seed, run_id in runs.items():
+            table = sequence_tables.get(run_id)
+            if table is None:
+                continue
+            with np.errstate(invalid="ignore", divide="ignore"):
+                miou = np.where(table["present"] > 0, table["iou_sum"] / table["present"], np.nan)
+            values = {"acc": table["acc"], "miou": miou, "present_frames": table["present"]}
+            for metric, value in values.items():
+                parts.append(
+                    pd.DataFrame(
+                        {
+                            "split": split,
+                            "method": key.method,
+                            "lambda": key.lam,
+                            "encoding": key.encoding,
+                            "seed": seed,
+                            "sequence": table["sequence"].astype(str),
+                            "metric": metric,
+                            "value": np.asarray(value, dtype=float),
+                        }
+                    )
+                )
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=PER_SEQUENCE_COLUMNS)
+
+
+class _ArmBuilder:
+    """Arms of :mod:`uavfuse.evaluation.statistics` from the runs' per-sequence and candidate tables,
+    aligned on one sequence order, built once per (arm, metric, seeds)."""
+
+    def __init__(self, arms, sequence_tables, candidate_tables) -> None:
+        self.arms, self.sequence_tables, self.candidate_tables = arms, sequence_tables, candidate_tables
+        names = {str(s) for t in sequence_tables.values() for s in t["sequence"]}
+        self.sequences = sorted(names)
+        self.index = {name: i for i, name in enumerate(self.sequences)}
+        self._built: dict[tuple, Arm] = {}
+
+    def _matrix(self, key: ArmKey, seeds, column: str) -> np.ndarray:
+        out = np.full((len(seeds), len(self.sequences)), np.nan)
+        for row, seed in enumerate(seeds):
+            table = self.sequence_tables[self.arms[key][seed]]
+            out[row, table["sequence"].astype(str).map(self.index).to_numpy()] = table[column].to_numpy(float)
+        return out
+
+    def _frames(self, key: ArmKey, seed: int) -> SeedFrames:
+        table = self.candidate_tables[self.arms[key][seed]]
+        present = self._matrix(key, (seed,), "present")[0]
+        return SeedFrames(
+            table["sequence"].astype(str).map(self.index).to_numpy(int),
+            table["score"].to_numpy(float),
+            table["hit"].astype(bool).to_numpy(),
+            np.nan_to_num(present),
+        )
+
+    def has(self, key: ArmKey, seed: int, metric: str) -> bool:
+        run = self.arms.get(key, {}).get(seed)
+        tables = self.candidate_tables if metric == "ap50" else self.sequence_tables
+        return run is not None and run in tables and run in self.sequence_tables
+
+    def arm(self, key: ArmKey, metric: str, seeds: tuple[int, ...]) -> Arm:
+        cache = (key, metric, seeds)
+        if cache not in self._built:
+            if metric == "acc":
+                arm = sequence_mean(seeds, self._matrix(key, seeds, "acc"))
+            elif metric == "miou":
+                present = self._matrix(key, seeds, "present")
+                arm = SequenceRatio(seeds, self._matrix(key, seeds, "iou_sum"), present)
+            else:
+                arm = PooledAP(seeds, tuple(self._frames(key, s) for s in seeds))
+            self._built[cache] = arm
+        return self._built[cache]
+
+
+def better_single(metrics: pd.DataFrame, encoding: str, lam: str, metric: str) -> str | None:
+    """The single stream with the higher mean ``metric`` on val over seeds (IR on a tie), None if neither."""
+    rows = metrics[
+        (metrics.split == CHOICE_SPLIT)
+        & (metrics.metric == metric)
+        & metrics.fusion.isin(list(STREAM_METHODS))
+        & (metrics.encoding == encoding)
+        & (metrics["lambda"] == lam)
+    ]
+    means = rows.groupby("fusion")["value"].mean().dropna()
+    if means.empty:
+        return None
+    return max(ordered_methods(list(means.index)), key=lambda m: (means[m], m == "ir"))
+
+
+def _planned(study: StudyRuns, selection, arms) -> list[tuple[str, str, ArmKey, ArmKey]]:
+    """(family label, metric, a, b) of every row (module docs), in table order."""
+    enc, theta = selection.encoding, selection.theta_cls
+    one = canonical("lambda", 1.0)
+    metrics = study.metrics[study.metrics["theta_cls"] == theta]
+    rows = []
+    fused = [m for m in ordered_methods(list(selection.lambdas)) if m not in STREAM_METHODS]
+    for metric in METRICS:
+        lam = selection.lambdas.get("ir", selection.lambdas.get("rgb", one))
+        single = better_single(metrics, enc, lam, metric)
+        if single is None:
+            continue
+        b = ArmKey(single, selection.lambdas[single], enc)
+        rows += [("fused vs better single", metric, ArmKey(m, selection.lambdas[m], enc), b) for m in fused]
+    lams = sorted({k.lam for k in arms if k.encoding == enc}, key=float)
+    for metric in METRICS:
+        for method in ordered_methods(list({k.method for k in arms})):
+            base = ArmKey(method, one, enc)
+            rows += [
+                ("λ vs 1", metric, ArmKey(method, lam, enc), base)
+                for lam in lams
+                if lam != one and ArmKey(method, lam, enc) in arms and base in arms
+            ]
+    default = canonical("encoding", "vacuous")
+    for metric in METRICS:
+        for method in ordered_methods(list(selection.lambdas)):
+            lam = selection.lambdas[method]
+            base = ArmKey(method, lam, default)
+            others = sorted({k.encoding for k in arms if k.method == method and k.lam == lam} - {default})
+            rows += [
+                ("encoding vs vacuous", metric, ArmKey(method, lam, e), base) for e in others if base in arms
+            ]
+    return rows
+
+
+@dataclass(frozen=True)
+class Differences:
+    """The differences table (all rows, one family), the per-sequence rows and the family's facts."""
+
+    table: Table
+    rows: pd.DataFrame
+    per_sequence: pd.DataFrame
+    family: Family | None
+
+
+def _name(key: ArmKey) -> str:
+    return DISPLAY.get(key.method, key.method)
+
+
+def differences(study: StudyRuns, selection, config: StatsConfig) -> Differences:
+    """The report's paired comparisons of ``selection`` (module docs)."""
+    arms = _arm_runs(study, selection.theta_cls)
+    sequence_tables = {
+        split: _tables(study, arms, f"tables/per_sequence_{split}.csv", SEQUENCE_COLUMNS)
+        for split in EVAL_SPLITS
+    }
+    per_sequence = pd.concat(
+        [per_sequence_frame(sequence_tables[s], arms, s) for s in EVAL_SPLITS], ignore_index=True
+    )
+    title = "Paired differences a − b with intervals and corrected verdicts"
+    if not sequence_tables[SPLIT]:
+        empty = pd.DataFrame(columns=DIFFERENCE_COLUMNS)
+        note = "no eval run has per-sequence numbers (tables/per_sequence_test.csv): rerun the evaluations"
+        return Differences(unavailable("differences", title, note), empty, per_sequence, None)
+    candidates = _tables(study, arms, f"tables/candidates_{SPLIT}.csv", CANDIDATE_COLUMNS)
+    builder = _ArmBuilder(arms, sequence_tables[SPLIT], candidates)
+    planned, contrasts = [], []
+    for family, metric, a, b in _planned(study, selection, arms):
+        seeds = tuple(
+            s
+            for s in sorted(set(arms.get(a, {})) & set(arms.get(b, {})))
+            if builder.has(a, s, metric) and builder.has(b, s, metric)
+        )
+        if not seeds:
+            continue
+        planned.append((family, metric, a, b))
+        contrasts.append([(1.0, builder.arm(a, metric, seeds)), (-1.0, builder.arm(b, metric, seeds))])
+    result = compare(contrasts, config)
+    head = pd.DataFrame(
+        [
+            {
+                "family": "main",
+                "comparison": family,
+                "split": SPLIT,
+                "metric": metric,
+                "arm_a": a.label,
+                "arm_b": b.label,
+            }
+            for family, metric, a, b in planned
+        ]
+    )
+    rows = (
+        pd.concat([head, result.table], axis=1)[DIFFERENCE_COLUMNS]
+        if planned
+        else pd.DataFrame(columns=DIFFERENCE_COLUMNS)
+    )
+    return Differences(_table(rows, planned, result, config), rows, per_sequence, result)
+
+
+def _table(rows: pd.DataFrame, planned, family: Family, config: StatsConfig) -> Table:
+    body = []
+    for (kind, metric, a, b), r in zip(planned, rows.to_dict("records"), strict=True):
+        label = f"{_name(a)} {a.lam}/{a.encoding} − {_name(b)} {b.lam}/{b.encoding}"
+        interval = f"{r['mean']:+.4f} [{r['ci_lo']:+.4f}, {r['ci_hi']:+.4f}]"
+        body.append(
+            (
+                Text(kind),
+                Text(metric),
+                Text(label),
+                Text(interval, rf"${r['mean']:+.4f}$ [${r['ci_lo']:+.4f}$, ${r['ci_hi']:+.4f}$]"),
+                Text(f"{r['q']:.3g}"),
+                Text(r["verdict"]),
+            )
+        )
+    return Table(
+        key="differences",
+        title="Paired differences a − b with intervals and corrected verdicts",
+        caption=(
+            f"Test split; arms method λ/encoding, each scored under its own rule as in Table 1; the better "
+            f"single stream chosen per metric on val. {scheme(config, family)} {RESAMPLING_NOTE}"
+        ),
+        tidy=rows,
+        columns=(
+            Column("Comparison", "Comparison", "l"),
+            Column("Metric", "Metric", "l"),
+            Column("a − b", r"$a - b$", "l"),
+            Column("mean [95 % CI]", r"mean [95\,\% CI]", "l"),
+            Column("q", "$q$"),
+            Column("Verdict", "Verdict", "l"),
+        ),
+        blocks=(Block(tuple(body)),),
+    )
+
+
+def summary_lines(diff: Differences, method: str = "dbf") -> list[str]:
+    """The headline: ``method`` against the better single stream on each metric, one sentence each."""
+    rows = diff.rows[
+        (diff.rows.comparison == "fused vs better single") & diff.rows.arm_a.str.startswith(f"{method}/")
+    ]
+    lines = []
+    for r in rows.to_dict("records"):
+        single = DISPLAY.get(r["arm_b"].split("/")[0], r["arm_b"])
+        lines.append(
+            describe(
+                f"{DISPLAY.get(method, method)} − {single} (the better single stream on val), "
+                f"test {r['metric']}",
+                r,
+                4,
+            )
+        )
+    return lines
