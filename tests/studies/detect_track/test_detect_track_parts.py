@@ -7,10 +7,12 @@ import pandas as pd
 import pytest
 
 from uavfuse.evaluation.scoring import Scored
+from uavfuse.evaluation.statistics import StatsConfig
 from uavfuse.fusion.methods import MethodOutput
 from uavfuse.records.paired import PairedFrames, StreamFrames
+from uavfuse.studies.detect_track.differences import COLUMNS, SEQUENCE_COLUMNS, differences, sequence_rows
 from uavfuse.studies.detect_track.evaluate import RunFrames, calibrated_thresholds, permissive, run_metrics
-from uavfuse.studies.detect_track.report import detect_track_table, findings, tidy_rows, verdict
+from uavfuse.studies.detect_track.report import conclusion, detect_track_table, findings, tidy_rows
 from uavfuse.switching.switcher import Thresholds
 
 
@@ -89,37 +91,84 @@ def _rows():
                 ("detect_track_verify", base + verify_gain),
             ):
                 rows.append(
-                    {
-                        "seed": seed,
-                        "configuration": config,
-                        "data": data,
-                        "method": "dbf",
-                        "split": "test",
-                        "metric": "acc",
-                        "value": acc,
-                    }
-                )
+                    {"seed": seed, "configuration": config, "data": data, "method": "dbf", "split": "test",
+                     "metric": "acc", "value": acc}
+                )  # fmt: skip
     return pd.DataFrame(rows)
 
 
-def test_tidy_rows_verdicts_and_findings():
-    rows = _rows()
-    tidy = tidy_rows(rows)
+def test_tidy_rows_and_table():
+    tidy = tidy_rows(_rows())
     assert list(tidy.columns) == ["configuration", "data", "method", "split", "metric", "mean", "std", "n"]
     cell = tidy[(tidy.configuration == "detect_track_verify") & (tidy.data == "reappearance")].iloc[0]
-    assert (
-        cell["mean"] == pytest.approx(0.525)
-        and cell["std"] == pytest.approx(np.std([0.52, 0.53], ddof=1))
-        and cell["n"] == 2
-    )
-    assert verdict(np.array([0.01, 0.02])) == "higher" and verdict(np.array([0.01, -0.02])) == "no difference"
-    assert verdict(np.array([-0.01, -0.006])) == "lower" and verdict(np.array([])) == "not measured"
-    text = findings(rows, {"seeds": "0, 1"}, ["dbf"])
-    assert "reappearance, DBF: verify − peak: +0.014" in text
-    assert "DBF, detect_track_peak: gain over detect on reappearance − on default: +0.011" in text
-    assert "Both explanations find support." in text
+    assert cell["mean"] == pytest.approx(0.525) and cell["std"] == pytest.approx(np.std([0.52, 0.53], ddof=1))
     table = detect_track_table(tidy)
     assert table.key == "detect_track" and [b.title for b in table.blocks] == [
         "data: default",
         "data: reappearance",
     ]
+
+
+STATS = StatsConfig(replicates=1000)
+
+
+def _per_sequence(verify_gain: float, peak_gain: float) -> pd.DataFrame:
+    """3 seeds × 20 sequences per data set; the gains apply on reappearance only, every cell alike."""
+    rng = np.random.default_rng(0)
+    rows = []
+    for data in ("default", "reappearance"):
+        base = rng.uniform(0.4, 0.8, (3, 20))
+        gains = {"detect": 0.0, "detect_track_peak": peak_gain, "detect_track_verify": verify_gain}
+        for config, gain in gains.items():
+            shift = gain if data == "reappearance" else 0.0
+            for seed in range(3):
+                acc = base[seed] + shift + rng.normal(0, 0.002, 20)
+                rows += sequence_rows(acc, [f"{data}{i}" for i in range(20)], seed, data, config, "dbf")
+    return pd.DataFrame(rows, columns=SEQUENCE_COLUMNS)
+
+
+def test_contrasts_and_findings_from_per_sequence_acc():
+    table, families = differences(_per_sequence(0.05, 0.0), ["dbf"], STATS)
+    assert list(table.columns) == COLUMNS
+    assert families["detect-track vs detect"].m == 4 and families["reappearance vs default"].m == 2
+    row = table[(table.family == "verify vs peak") & (table.data == "reappearance")].iloc[0]
+    assert row["verdict"] == "better" and row["mean"] == pytest.approx(0.05, abs=2e-3)
+    gain = table[(table.family == "reappearance vs default") & (table.configuration == "detect_track_verify")]
+    assert gain.verdict.iloc[0] == "better" and gain.n_sequences.iloc[0] == 20
+    peak = table[(table.family == "reappearance vs default") & (table.configuration == "detect_track_peak")]
+    assert peak.verdict.iloc[0] == "equivalent"
+    text = findings(table, families, STATS, {"seeds": "0, 1, 2"})
+    assert "- reappearance, DBF: verify − peak = +0.05" in text and "], better, q = " in text
+    assert "- DBF, detect_track_verify: gain over detect on reappearance − on default = +0.05" in text
+    assert "Both explanations have support" in text
+    assert "Holm-adjusted over the m = 2" in text
+
+
+def _verdicts(*verdicts: str) -> pd.DataFrame:
+    return pd.DataFrame({"verdict": list(verdicts)})
+
+
+@pytest.mark.parametrize(
+    ("e1", "e2", "expected"),
+    [
+        (("better", "inconclusive"), ("equivalent",), "Only explanation 1 has support"),
+        (("worse",), ("better",), "Only explanation 2 has support"),
+        (("better",), ("better", "worse"), "Both explanations have support"),
+        (("equivalent",), ("equivalent", "equivalent"), "every contrast of both is equivalent"),
+        (
+            ("inconclusive", "worse"),
+            ("equivalent",),
+            "no contrast is *better* (0 better, 1 equivalent, 1 inconclusive, 1 worse of 3 contrasts)",
+        ),
+        ((), ("better",), "at least one is not"),
+    ],
+)
+def test_conclusion_states_only_what_the_verdicts_show(e1, e2, expected):
+    assert expected in conclusion(_verdicts(*e1), _verdicts(*e2))
+
+
+def test_unmeasured_sections_say_so():
+    table, families = differences(_per_sequence(0.0, 0.0).query("data == 'default'"), ["dbf"], STATS)
+    text = findings(table, families, STATS, {})
+    assert "- Explanation 2: not measured (needs both data sets" in text
+    assert "changes Acc too little" not in text and "favour" not in text

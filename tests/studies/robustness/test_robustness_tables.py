@@ -1,5 +1,6 @@
 """The robustness tables and findings from hand-made seed-level rows: the tidy columns, the paired
-differences (mean, std, sign agreement), the verdict rule and the generated text."""
+differences (mean, std, sign agreement), the comparisons with intervals, and every sentence template of
+the findings fed each verdict."""
 
 from __future__ import annotations
 
@@ -10,14 +11,15 @@ import pandas as pd
 import pytest
 
 from uavfuse.errors import ConfigError
+from uavfuse.evaluation.statistics import Family, StatsConfig
 from uavfuse.studies.robustness.conditions import Condition, conditions
+from uavfuse.studies.robustness.differences import COLUMNS, differences, sequence_frame
 from uavfuse.studies.robustness.findings import (
-    TOLERANCE,
     comparison_section,
     findings,
     fusion_section,
+    sanity_section,
     signal_section,
-    verdict,
 )
 from uavfuse.studies.robustness.tables import (
     TIDY_COLUMNS,
@@ -85,32 +87,6 @@ def test_paired_differences_are_per_seed_with_sign_agreement():
     assert "+0.0267 ± 0.0208 (3/3)" in paired_table(paired).blocks[0].rows[1][1].md
 
 
-def test_the_verdict_rule():
-    assert verdict(2 * TOLERANCE, 3, 3) == "beats" and verdict(-2 * TOLERANCE, 3, 3) == "loses"
-    assert verdict(2 * TOLERANCE, 3, 2) == "ties"  # one seed disagrees
-    assert verdict(TOLERANCE / 2, 3, 3) == "ties"  # too small
-    assert verdict(float("nan"), 0, 0) == "ties"
-
-
-def test_findings_say_where_dbf_beats_abf_and_by_how_much():
-    rows = seed_rows()
-    text = "\n".join(comparison_section(paired_tidy(rows)))
-    assert "| DBF−ABF | vacuous | 1 | 1 | 1 | 0 | +0.0267 (infrared/crossover s4)" in text
-    assert "DBF beats ABF under infrared/crossover s4 (vacuous, λ = 1): +0.0267 ± 0.0208, 3/3 seeds" in text
-    assert "DBF-doc−ABF | vacuous | 1 | 0 | 2 | 0" in text
-    full = findings(robustness_tidy(rows), paired_tidy(rows), None, {"seeds": "0, 1, 2"})
-    assert (
-        full.startswith("# Robustness findings")
-        and "Largest C p99 under a corruption: infrared/crossover s4 0.041" in full
-    )
-
-
-def test_no_difference_anywhere_is_a_finding():
-    abf = seed_rows().query("method == 'abf'")
-    same = pd.concat([abf.assign(method=m) for m in ("abf", "dbf", "dbf_doc")], ignore_index=True)
-    assert "No difference anywhere" in "\n".join(comparison_section(paired_tidy(same)))
-
-
 def test_conditions_list_clean_first_and_name_bad_keys():
     conds = conditions({"visible": ["haze"], "both": ["offset"]}, [2, 4])
     assert conds == [Condition("visible", "haze", s) for s in (0, 2, 4)] + [
@@ -131,49 +107,195 @@ def test_conditions_list_clean_first_and_name_bad_keys():
     assert len(list(itertools.chain(conds))) == 6
 
 
-def test_findings_name_where_fusion_falls_below_the_better_single_stream():
-    rows = []
-    acc = {0: {"ir": 0.8, "rgb": 0.7, "abf": 0.82}, 2: {"ir": 0.8, "rgb": 0.3, "abf": 0.5}}
-    for severity, methods in acc.items():
-        for method, value in methods.items():
-            rows.append(
-                dict(
-                    corruption="occlusion",
-                    modality="visible",
-                    severity=severity,
-                    split="test",
-                    method=method,
-                    encoding="vacuous",
-                    metric="acc",
-                    mean=value,
-                    std=0.0,
-                    n=3,
-                    **{"lambda": 1.0},
+STATS = StatsConfig(replicates=1000)
+SEQUENCES = [f"s{i:02d}" for i in range(20)]
+
+
+def per_sequence(acc: dict) -> pd.DataFrame:
+    """Per-sequence Acc frames as the evaluation makes them: ``acc[(corruption, modality, severity)]
+    [method]`` is an array [seeds × sequences]."""
+    parts = []
+    for (corruption, modality, severity), methods in acc.items():
+        for method, values in methods.items():
+            for seed, row in enumerate(values):
+                parts.append(
+                    pd.DataFrame(
+                        {
+                            "method": method,
+                            "encoding": "vacuous",
+                            "lambda": 1.0,
+                            "sequence": SEQUENCES,
+                            "acc": row,
+                            "seed": seed,
+                            "corruption": corruption,
+                            "modality": modality,
+                            "severity": severity,
+                            "split": "test",
+                        }
+                    )
                 )
-            )
-    text = "\n".join(fusion_section(pd.DataFrame(rows)))
-    assert "in 1 of 2 conditions; it falls below it in 1:" in text
-    assert "- visible/occlusion s2: -0.300 (ABF 0.500 against IR 0.800)" in text
+    return sequence_frame(parts)
 
 
-def test_findings_compare_u_as_a_failure_signal():
+def _hand_study():
+    rng = np.random.default_rng(0)
+    abf = rng.uniform(0.4, 0.8, (3, 20))
+    ir = abf - 0.2 + rng.normal(0, 0.01, (3, 20))
+    acc = {
+        ("crossover", "infrared", 0): {"abf": abf, "dbf": abf, "dbf_doc": abf, "ir": ir + 0.2, "rgb": ir},
+        ("crossover", "infrared", 4): {
+            "abf": abf - 0.1,
+            "dbf": abf - 0.1 + 0.05 + rng.normal(0, 0.005, (3, 20)),  # large and consistent: better
+            "dbf_doc": abf - 0.1 + rng.normal(0, 0.2, (3, 20)),  # noisy: inconclusive
+            "ir": ir - 0.3,
+            "rgb": ir,
+        },
+        ("haze", "visible", 0): {"abf": abf, "dbf": abf, "dbf_doc": abf, "ir": ir + 0.2, "rgb": ir},
+    }
+    choice = pd.DataFrame(
+        [
+            {"seed": s, "method": m, "encoding": "vacuous", "value": v}
+            for s in range(3)
+            for m, v in (("ir", 0.7), ("rgb", 0.6))
+        ]
+    )
+    return differences(per_sequence(acc), choice, ["vacuous"], [1.0], STATS)
+
+
+def test_differences_per_condition_with_the_clean_frames_once():
+    table, families = _hand_study()
+    assert list(table.columns) == COLUMNS
+    dbf = table[(table.family == "dbf vs abf") & (table.comparison == "dbf − abf")].set_index("corruption")
+    assert set(dbf.index) == {"clean", "crossover"}  # haze s0 is the same clean frames: counted once
+    assert dbf.loc["clean", "verdict"] == "equivalent" and dbf.loc["crossover", "verdict"] == "better"
+    doc = table[(table.comparison == "dbf_doc − abf") & (table.severity == 4)].iloc[0]
+    assert doc["verdict"] == "inconclusive"
+    fused = table[table.family == "fused vs better single"]
+    assert set(fused.arm_b) == {"ir/1.0/vacuous"}  # IR has the higher clean val Acc
+    assert families["dbf vs abf"].m == 4 and families["fused vs better single"].m == 2
+    sanity = table[table.family == "sanity"].iloc[0]
+    assert sanity["comparison"] == "ir: severity 4 − clean" and sanity["verdict"] == "worse"
+    assert sanity["mean"] == pytest.approx(-0.5)  # ir − 0.3 against the clean ir + 0.2
+
+
+def _diff(family: str, verdicts: list[str], arm_a="dbf/1.0/vacuous", arm_b="abf/1.0/vacuous") -> pd.DataFrame:
+    means = {"better": 0.05, "worse": -0.04, "equivalent": 0.001, "inconclusive": 0.003}
     rows = []
-    for severity, diff in ((0, 0.0), (4, 0.12)):
+    for i, v in enumerate(verdicts):
+        m = means[v]
+        half = 0.002 if v in ("better", "worse", "equivalent") else 0.02
         rows.append(
-            dict(
-                corruption="noise",
-                modality="visible",
-                severity=severity,
-                split="test",
-                comparison="dbf_minus_abf",
-                encoding="objectness",
-                metric="auroc_fail_u",
-                mean=diff,
-                std=0.01,
-                n=3,
-                sign_agree=3,
-                **{"lambda": 1.0},
-            )
+            {
+                "family": family,
+                "comparison": "dbf − abf" if family == "dbf vs abf" else "abf − ir (chosen on clean val)",
+                "corruption": "noise",
+                "modality": "visible",
+                "severity": i + 1,
+                "split": "test",
+                "metric": "acc",
+                "arm_a": arm_a,
+                "arm_b": arm_b,
+                "mean": m,
+                "ci_lo": m - half,
+                "ci_hi": m + half,
+                "se": half / 2,
+                "p": 0.001,
+                "q": 0.004 if v in ("better", "worse") else 0.6,
+                "verdict": v,
+                "n_seeds": 3,
+                "n_sequences": 20,
+            }
         )
-    text = "\n".join(signal_section(pd.DataFrame(rows)))
-    assert "- DBF−ABF, objectness: mean +0.0600; largest: visible/noise s4 +0.120 (3/3 seeds)" in text
+    return pd.DataFrame(rows, columns=COLUMNS)
+
+
+FAMILY = Family(pd.DataFrame(), 4, "normal approximation")
+
+
+@pytest.mark.parametrize(
+    ("verdicts", "expected"),
+    [
+        (
+            ["better"],
+            "- dbf/1.0/vacuous − abf/1.0/vacuous under visible/noise s1 = +0.0500 [+0.0480, +0.0520], better",
+        ),
+        (["worse"], "under visible/noise s1 = -0.0400 [-0.0420, -0.0380], worse, q = 0.004"),
+        (
+            ["equivalent", "equivalent"],
+            "of the m = 4 comparisons, 2 are equivalent (interval inside ±0.01) and 0",
+        ),
+        (["inconclusive"], "0 are equivalent (interval inside ±0.01) and 1 inconclusive."),
+        (["better", "worse", "equivalent", "inconclusive"], "| DBF − ABF | vacuous | 1 | 1 | 1 | 1 | 1 |"),
+    ],
+)
+def test_comparison_section_states_each_verdict(verdicts, expected):
+    text = "\n".join(comparison_section(_diff("dbf vs abf", verdicts), FAMILY, STATS))
+    assert expected in text
+    assert "Holm-adjusted over the m = 4" in text
+    if "better" in verdicts or "worse" in verdicts:
+        assert "No condition where" not in text
+
+
+@pytest.mark.parametrize(
+    ("verdicts", "expected"),
+    [
+        (["better"], "better in 1, equivalent in 0, inconclusive in 0, worse in 0."),
+        (["worse"], "  - ABF − IR under visible/noise s1 = -0.040 [-0.042, -0.038], worse, q = 0.004"),
+        (["equivalent"], "better in 0, equivalent in 1, inconclusive in 0, worse in 0."),
+        (["inconclusive"], "better in 0, equivalent in 0, inconclusive in 1, worse in 0."),
+        (
+            ["worse", "better", "inconclusive"],
+            "over 3 conditions: better in 1, equivalent in 0, inconclusive in 1",
+        ),
+    ],
+)
+def test_fusion_section_states_each_verdict(verdicts, expected):
+    rows = _diff("fused vs better single", verdicts, "abf/1.0/vacuous", "ir/1.0/vacuous")
+    text = "\n".join(fusion_section(rows, FAMILY, STATS))
+    assert expected in text and "ABF − IR (the better single stream on clean val)" in text
+
+
+@pytest.mark.parametrize(
+    ("shift", "state"), [(0.0, "(untouched)"), (0.02, "(changed: the corruption reaches")]
+)
+def test_sanity_section_computes_its_checks(shift, state):
+    tidy = pd.DataFrame(
+        [
+            {
+                "corruption": "crossover",
+                "modality": "infrared",
+                "severity": sev,
+                "split": "test",
+                "method": "rgb",
+                "encoding": "vacuous",
+                "lambda": 1.0,
+                "metric": "acc",
+                "mean": 0.6 + (shift if sev else 0),
+                "std": 0.0,
+                "n": 3,
+            }
+            for sev in (0, 4)
+        ]
+    )
+    rows = _diff("sanity", ["worse"], "ir/1.0/vacuous", "ir/1.0/vacuous")
+    text = "\n".join(sanity_section(tidy, rows, STATS))
+    assert "- ir/1.0/vacuous Acc under visible/noise s1 − clean = -0.040 [-0.042, -0.038], worse" in text
+    assert state in text
+
+
+def test_signal_section_draws_no_conclusion():
+    paired = pd.DataFrame({"metric": ["auroc_fail_u"], "mean": [0.1]})
+    assert "draws no conclusion" in "\n".join(signal_section(paired))
+    assert signal_section(pd.DataFrame({"metric": ["acc"], "mean": [0.1]})) == []
+
+
+def test_findings_put_the_sections_together():
+    rows = seed_rows()
+    table, families = _hand_study()
+    text = findings(
+        robustness_tidy(rows), paired_tidy(rows), table, families, STATS, None, {"seeds": "0, 1, 2"}
+    )
+    assert text.startswith("# Robustness findings")
+    assert "Largest C p99 under a corruption: infrared/crossover s4 0.041" in text
+    assert "## DBF and DBF-doc against ABF (test Acc)" in text and "## Sanity checks" in text
+    assert "beats" not in text and "ties" not in text

@@ -29,7 +29,7 @@ import torch
 
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.errors import ConfigError
-from uavfuse.evaluation.scoring import Scored, score_candidates, split_metrics
+from uavfuse.evaluation.scoring import Scored, acc_per_sequence, score_candidates, split_metrics
 from uavfuse.fusion.methods import Method, MethodOutput, StreamOutputs, method_modalities
 from uavfuse.records.paired import PairedFrames
 from uavfuse.switching.loop import DetectTrack, frame_outputs, outcomes_output
@@ -38,6 +38,7 @@ from uavfuse.tracker.model import SiamTracker
 from uavfuse.tracker.runtime import StreamTracker
 
 SUCCESS_IOU = 1e-5
+REPORTED = 0.5  # the θ at which a run's output emits exactly its reported boxes (gate signal 0 or 1)
 VERIFICATION = {"detect_track_peak": "peak", "detect_track_verify": "verify"}
 
 
@@ -106,7 +107,7 @@ def _run_frames(run: Run, outcomes: list, paired: PairedFrames) -> RunFrames:
 
 def run_metrics(frames: RunFrames, paired: PairedFrames, variant: str) -> dict[str, float]:
     """``acc``, ``miou``, ``track_share`` and ``switches_per_100`` of a run (module docs)."""
-    metrics = split_metrics(frames.output, frames.scored, paired, 0.5, variant)
+    metrics = split_metrics(frames.output, frames.scored, paired, REPORTED, variant)
     same_sequence = paired.sequence_id[1:] == paired.sequence_id[:-1]
     switches = int((frames.track[1:] != frames.track[:-1])[same_sequence].sum())
     return {
@@ -115,6 +116,12 @@ def run_metrics(frames: RunFrames, paired: PairedFrames, variant: str) -> dict[s
         "track_share": float(frames.track.mean()),
         "switches_per_100": 100.0 * switches / max(len(frames.track), 1),
     }
+
+
+def run_acc_per_sequence(frames: RunFrames, paired: PairedFrames, variant: str) -> np.ndarray:
+    """A run's Acc per sequence of ``paired`` (float64 [sequences]; ``acc`` of :func:`run_metrics` is
+    their mean)."""
+    return acc_per_sequence(frames.output, frames.scored, paired, REPORTED, variant)
 
 
 def permissive(theta_cls: float) -> Thresholds:
@@ -126,7 +133,7 @@ def calibrated_thresholds(frames: RunFrames, start: Thresholds) -> Thresholds:
     """The thresholds from a calibration pass run at ``start`` (module docs)."""
     out = frames.output
     success = frames.scored.iou >= SUCCESS_IOU
-    started = ~frames.track & out.emitted(0.5) & success
+    started = ~frames.track & out.emitted(REPORTED) & success
     maintained = frames.track & success
 
     def p95(values: np.ndarray, mask: np.ndarray, fallback: float) -> float:

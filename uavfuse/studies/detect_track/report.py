@@ -9,28 +9,30 @@ mIoU, the TRACK share and switches per 100 frames per method.
 success (IoU ≥ 1e-5) against failure (IoU = 0) among frames with a box, DETECT (top) against TRACK
 (bottom), one figure per tracking configuration and method.
 
-**Findings** (:func:`findings`): the two explanations the study offers for detect-track not helping,
-tested on Acc with the rule TOL = 0.005, every seed agreeing in sign: (1) drift a peak-picked score
-cannot see — supported where ``detect_track_verify`` beats ``detect_track_peak``; (2) too few
-absence–reappearance events — supported where detect-track's gain over ``detect`` is larger on
-``reappearance`` than on ``default``.
+**Findings** (:func:`findings`): every sentence a contrast of :mod:`uavfuse.studies.detect_track.differences`
+with its interval and verdict. The two explanations the study offers for detect-track not helping: (1)
+drift a peak-picked score cannot see — supported where ``detect_track_verify − detect_track_peak`` is
+*better*; (2) too few absence–reappearance events — supported where detect-track's gain over ``detect``
+on ``reappearance`` − its gain on ``default`` is *better*. An explanation without a *better* contrast has
+no support; the text says how its contrasts split over the verdicts and claims nothing else.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from uavfuse.evaluation.statistics import Family, StatsConfig, describe, scheme
 from uavfuse.report.figures import save_figure
 from uavfuse.report.layout import DISPLAY, Block, Column, Stat, Table, Text, aggregate
+from uavfuse.studies.detect_track.differences import FAMILIES
 
 METRICS = ("acc", "miou", "track_share", "switches_per_100")
-TOL = 0.005
 KEYS = ["configuration", "data", "method", "split", "metric"]
 COLUMNS = [*KEYS, "mean", "std", "n"]
 
@@ -117,91 +119,86 @@ def histogram_figure(samples: Mapping[str, np.ndarray], title: str, path: Path) 
     return save_figure(fig, path)
 
 
-def _differences(rows: pd.DataFrame, data: str, method: str, a: str, b: str) -> pd.Series:
-    """Test Acc of configuration ``a`` − ``b`` per seed (indexed by seed; empty when either is missing)."""
-    acc = rows[
-        (rows.metric == "acc") & (rows.split == "test") & (rows.data == data) & (rows.method == method)
-    ]
-    by = acc.pivot_table(index="seed", columns="configuration", values="value")
-    if a not in by or b not in by:
-        return pd.Series(dtype=float)
-    return (by[a] - by[b]).dropna()
+def _section(title: str, rows: pd.DataFrame, family: Family | None, stats: StatsConfig, label) -> list[str]:
+    parts = [f"## {title}", ""]
+    if family is None or rows.empty:
+        return [*parts, "- not measured", ""]
+    parts += [scheme(stats, family), ""]
+    parts += ["- " + describe(label(r), r) for r in rows.to_dict("records")]
+    return [*parts, ""]
 
 
-def verdict(diffs: pd.Series | np.ndarray) -> str:
-    """``higher`` / ``lower`` / ``no difference`` by the rule of the module docs."""
-    diffs = np.asarray(diffs, dtype=float)
-    if diffs.size == 0:
-        return "not measured"
-    mean = float(diffs.mean())
-    if mean > TOL and (diffs > 0).all():
-        return "higher"
-    if mean < -TOL and (diffs < 0).all():
-        return "lower"
-    return "no difference"
+def _support(rows: pd.DataFrame) -> str:
+    counts = rows.verdict.value_counts()
+    parts = [f"{int(counts.get(v, 0))} {v}" for v in ("better", "equivalent", "inconclusive", "worse")]
+    return f"{', '.join(parts)} of {len(rows)}"
 
 
-def _line(label: str, diffs: pd.Series) -> str:
-    if diffs.size == 0:
-        return f"- {label}: not measured"
-    return (
-        f"- {label}: {diffs.mean():+.3f} (per seed {', '.join(f'{d:+.3f}' for d in diffs)}): {verdict(diffs)}"
-    )
+def conclusion(e1: pd.DataFrame, e2: pd.DataFrame) -> str:
+    """Which explanation the verdicts support: one with a *better* contrast has support."""
+    one, two = bool((e1.verdict == "better").any()), bool((e2.verdict == "better").any())
+    if e1.empty or e2.empty:
+        return "- Both explanations need their contrasts measured; at least one is not."
+    if one and not two:
+        return "- Only explanation 1 has support (a *better* verify − peak contrast)."
+    if two and not one:
+        return "- Only explanation 2 has support (a *better* reappearance − default gain)."
+    if one and two:
+        return "- Both explanations have support: each has at least one *better* contrast."
+    both = pd.concat([e1, e2])
+    if (both.verdict == "equivalent").all():
+        return (
+            "- Neither explanation has support: every contrast of both is equivalent (its interval inside "
+            "the margin)."
+        )
+    return f"- Neither explanation has support: no contrast is *better* ({_support(both)} contrasts)."
 
 
-def findings(rows: pd.DataFrame, about: Mapping[str, str], methods: Sequence[str]) -> str:
-    """``findings.md`` from the per-seed rows (module docs)."""
-    datas = list(dict.fromkeys(rows.data))
+def findings(
+    diff: pd.DataFrame, families: Mapping[str, Family], stats: StatsConfig, about: Mapping[str, str]
+) -> str:
+    """``findings.md`` from the contrasts (:mod:`uavfuse.studies.detect_track.differences`; module docs)."""
     parts = ["# Detect-track: findings", "", *(f"- {k}: {v}" for k, v in about.items()), ""]
     parts += [
-        f"Verdict rule: a mean per-seed Acc difference beyond ±{TOL} with every seed agreeing in sign.",
+        "Every statement below is a contrast in test Acc with its interval and verdict "
+        "(`tables/differences.csv`); each section is one family.",
         "",
     ]
-    parts += ["## Does detect-track beat detection only?", ""]
-    for data in datas:
-        for m in methods:
-            for config in ("detect_track_peak", "detect_track_verify"):
-                parts.append(
-                    _line(
-                        f"{data}, {_name(m)}: {config} − detect",
-                        _differences(rows, data, m, config, "detect"),
-                    )
-                )
-    parts += ["", "## Explanation 1: a peak-picked score cannot see drift", ""]
-    supported1 = []
-    for data in datas:
-        for m in methods:
-            diffs = _differences(rows, data, m, "detect_track_verify", "detect_track_peak")
-            supported1.append(verdict(diffs) == "higher")
-            parts.append(_line(f"{data}, {_name(m)}: verify − peak", diffs))
-    parts += ["", "## Explanation 2: too few absence–reappearance events", ""]
-    supported2 = []
-    if {"default", "reappearance"} <= set(datas):
-        for m in methods:
-            for config in ("detect_track_peak", "detect_track_verify"):
-                gain_re = _differences(rows, "reappearance", m, config, "detect")
-                gain_de = _differences(rows, "default", m, config, "detect")
-                diffs = (gain_re - gain_de).dropna()  # seed by seed
-                supported2.append(verdict(diffs) == "higher")
-                parts.append(
-                    _line(f"{_name(m)}, {config}: gain over detect on reappearance − on default", diffs)
-                )
-    else:
-        parts.append("- needs both data sets (default and reappearance)")
-    parts += ["", "## Which explanation the numbers support", ""]
-    one = f"{sum(supported1)} of {len(supported1)} comparisons" if supported1 else "no comparison"
-    two = f"{sum(supported2)} of {len(supported2)} comparisons" if supported2 else "no comparison"
-    parts.append(f"- Explanation 1 (verification sees drift): supported in {one}.")
-    parts.append(f"- Explanation 2 (reappearance events are what detect-track needs): supported in {two}.")
-    if supported1 and supported2:
-        if any(supported1) and not any(supported2):
-            parts.append("- The numbers favour explanation 1.")
-        elif any(supported2) and not any(supported1):
-            parts.append("- The numbers favour explanation 2.")
-        elif any(supported1) and any(supported2):
-            parts.append("- Both explanations find support.")
-        else:
-            parts.append(
-                "- Neither explanation finds support on these data: detect-track changes Acc too little."
-            )
+    of = {name: diff[diff.family == name] for name in FAMILIES}
+    parts += _section(
+        "Does detect-track beat detection only?",
+        of["detect-track vs detect"],
+        families.get("detect-track vs detect"),
+        stats,
+        lambda r: f"{r['data']}, {_name(r['method'])}: {r['configuration']} − detect",
+    )
+    parts += _section(
+        "Explanation 1: a peak-picked score cannot see drift",
+        of["verify vs peak"],
+        families.get("verify vs peak"),
+        stats,
+        lambda r: f"{r['data']}, {_name(r['method'])}: verify − peak",
+    )
+    parts += _section(
+        "Explanation 2: too few absence–reappearance events",
+        of["reappearance vs default"],
+        families.get("reappearance vs default"),
+        stats,
+        lambda r: (
+            f"{_name(r['method'])}, {r['configuration']}: gain over detect on reappearance − on default"
+        ),
+    )
+    e1, e2 = of["verify vs peak"], of["reappearance vs default"]
+    parts += ["## Which explanation the numbers support", ""]
+    parts.append(
+        f"- Explanation 1 (verify − peak): {_support(e1)} contrasts."
+        if len(e1)
+        else "- Explanation 1: not measured."
+    )
+    parts.append(
+        f"- Explanation 2 (reappearance − default gain): {_support(e2)} contrasts."
+        if len(e2)
+        else "- Explanation 2: not measured (needs both data sets, default and reappearance)."
+    )
+    parts.append(conclusion(e1, e2))
     return "\n".join(parts) + "\n"

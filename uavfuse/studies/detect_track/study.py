@@ -38,7 +38,8 @@ from uavfuse.data.synth import generate_dataset
 from uavfuse.data.synth.config import as_synth_config
 from uavfuse.detector.device import resolve_device
 from uavfuse.errors import ConfigError
-from uavfuse.evaluation.scoring import calibrated_thetas, score_candidates, split_metrics
+from uavfuse.evaluation.scoring import acc_per_sequence, calibrated_thetas, score_candidates, split_metrics
+from uavfuse.evaluation.statistics import stats_config
 from uavfuse.fusion.methods import BELIEF_FUSION, FUSION_ORDER, STREAM_METHODS, Method, apply_method
 from uavfuse.names import EVAL_SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
@@ -47,11 +48,13 @@ from uavfuse.report.layout import DISPLAY
 from uavfuse.report.render import write_table
 from uavfuse.studies.base import FolderStudy
 from uavfuse.studies.detect_track import report
+from uavfuse.studies.detect_track.differences import SEQUENCE_COLUMNS, differences, sequence_rows
 from uavfuse.studies.detect_track.evaluate import (
     SUCCESS_IOU,
     Run,
     calibrated_thresholds,
     permissive,
+    run_acc_per_sequence,
     run_metrics,
     run_split,
 )
@@ -105,17 +108,23 @@ def _paired(records: dict[str, dict[str, Artifact]]) -> dict[str, PairedFrames]:
     return {s: pair_records({m: read_records(a.path) for m, a in records[s].items()}) for s in EVAL_SPLITS}
 
 
-def _detect_rows(paired: dict[str, PairedFrames], thetas: dict[Method, float], variant: str) -> list[dict]:
-    rows = []
+def _detect_rows(
+    paired: dict[str, PairedFrames], thetas: dict[Method, float], variant: str
+) -> tuple[list[dict], dict[str, np.ndarray]]:
+    """Test metric rows of detection only, and each method's test Acc per sequence."""
+    rows, per_sequence = [], {}
+    test = paired["test"]
     for method, theta in thetas.items():
-        out = apply_method(method, paired["test"])
-        metrics = split_metrics(out, score_candidates(out, paired["test"]), paired["test"], theta, variant)
+        out = apply_method(method, test)
+        scored = score_candidates(out, test)
+        metrics = split_metrics(out, scored, test, theta, variant)
         values = {"acc": metrics["acc"], "miou": metrics["miou"], "track_share": 0.0, "switches_per_100": 0.0}
         rows += [
             {"configuration": "detect", "method": method.name, "metric": k, "value": v}
             for k, v in values.items()
         ]
-    return rows
+        per_sequence[method.name] = acc_per_sequence(out, scored, test, theta, variant)
+    return rows, per_sequence
 
 
 def _samples(frames) -> dict[str, np.ndarray]:
@@ -154,7 +163,11 @@ def _evaluation_task(
     first = seed == int(cfg.seeds[0]) and data == "default"
     datasets = {s: AntiUAVDataset(Path(roots[data]), s) for s in EVAL_SPLITS}
     device = resolve_device(cfg.trainer.accelerator)
-    rows = _detect_rows(paired, thetas, variant) if "detect" in dt.configurations else []
+    rows, sequences = [], []
+    if "detect" in dt.configurations:
+        rows, detect_acc = _detect_rows(paired, thetas, variant)
+        for name, acc in detect_acc.items():
+            sequences += sequence_rows(acc, paired["test"].sequences, seed, data, "detect", name)
     start = [Run(m, c, permissive(thetas[m])) for m in methods for c in tracking]
     calibration = run_split(datasets["val"], paired["val"], start, nets, device=device)
     runs, thresholds, samples = [], [], {}
@@ -174,6 +187,10 @@ def _evaluation_task(
             {"configuration": run.configuration, "method": run.method.name, "metric": k, "value": v}
             for k, v in metrics.items()
         ]
+        acc = run_acc_per_sequence(tested[run], paired["test"], variant)
+        sequences += sequence_rows(
+            acc, paired["test"].sequences, seed, data, run.configuration, run.method.name
+        )
     sensitivity = []
     if first and "dbf" in dt.methods:
         grid = [
@@ -196,6 +213,7 @@ def _evaluation_task(
             )
     return {
         "rows": [{**r, "seed": seed, "data": data, "split": "test"} for r in rows],
+        "sequences": sequences,
         "thresholds": thresholds,
         "samples": samples,
         "sensitivity": sensitivity,
@@ -218,11 +236,14 @@ def _data_roots(cfg: DictConfig) -> dict[str, str]:
 
 @dataclass(frozen=True)
 class Evaluated:
-    """Every worker's result (rows, thresholds, samples, sensitivity), the metric rows, the streams'
-    trackers per seed, the report's ``about``."""
+    """Every worker's result (rows, thresholds, samples, sensitivity), the metric rows, the per-sequence
+    Acc and the contrasts with their families, the streams' trackers per seed, the report's ``about``."""
 
     results: list[dict]
     rows: pd.DataFrame
+    per_sequence: pd.DataFrame
+    differences: pd.DataFrame
+    families: dict
     streams: dict[int, dict[str, dict]]
     about: dict[str, str]
 
@@ -278,12 +299,17 @@ class DetectTrackStudy(FolderStudy):
             "thresholds": "calibrated per seed, data set, method and configuration on val (95th percentiles)",
         }
         rows = pd.DataFrame([r for res in results for r in res["rows"]])
-        return Evaluated(results, rows, streams, about)
+        per_sequence = pd.DataFrame(
+            [r for res in results for r in res["sequences"]], columns=SEQUENCE_COLUMNS
+        )
+        with self.phase("statistics"):
+            table, families = differences(per_sequence, list(dt.methods), stats_config(self.cfg.stats))
+        return Evaluated(results, rows, per_sequence, table, families, streams, about)
 
     def write(self, evaluated: Evaluated, folder: Path) -> None:
         """The report, and per seed what ``uavfuse detect tracking=`` opens (the trackers and the
         thresholds calibrated on default val) in the study's manifest."""
-        results, dt = evaluated.results, self.cfg.detect_track
+        results = evaluated.results
         write_table(report.detect_track_table(report.tidy_rows(evaluated.rows)), folder / "tables")
         pd.DataFrame([t for res in results for t in res["thresholds"]]).to_csv(
             folder / "tables" / "thresholds.csv", index=False
@@ -297,7 +323,10 @@ class DetectTrackStudy(FolderStudy):
                 f"{config}, {DISPLAY.get(method, method)}: switching signals on val (seed {self.seeds[0]})"
             )
             report.histogram_figure(samples, title, folder / "figures" / f"signals_{config}_{method}.png")
-        text = report.findings(evaluated.rows, evaluated.about, list(dt.methods))
+        evaluated.differences.to_csv(folder / "tables" / "differences.csv", index=False)
+        evaluated.per_sequence.to_csv(folder / "per_sequence.csv", index=False)
+        stats = stats_config(self.cfg.stats)
+        text = report.findings(evaluated.differences, evaluated.families, stats, evaluated.about)
         (folder / "findings.md").write_text(text, encoding="utf-8")
         for seed in self.seeds:
             thresholds = [

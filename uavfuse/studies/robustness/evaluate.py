@@ -21,8 +21,15 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+import pandas as pd
 
-from uavfuse.evaluation.scoring import FAILURE_IOU, method_output, score_candidates, split_metrics
+from uavfuse.evaluation.scoring import (
+    FAILURE_IOU,
+    acc_per_sequence,
+    method_output,
+    score_candidates,
+    split_metrics,
+)
 from uavfuse.fusion.methods import FUSION_ORDER, GateFn, Method, MethodOutput
 from uavfuse.records.paired import PairedFrames
 from uavfuse.workflow.evaluations import expand_jobs
@@ -64,9 +71,11 @@ def condition_rows(
     gates: Mapping[str, GateFn],
     acc_variant: str,
     conflicts: Mapping[str, np.ndarray],
-) -> list[dict[str, object]]:
-    """One row per (setting, metric of :data:`METRICS`): ``method, encoding, lambda, metric, value``;
-    ``conflicts[encoding]`` is :func:`stream_conflict` of ``paired`` under each setting's encoding."""
+) -> tuple[list[dict[str, object]], pd.DataFrame]:
+    """One row per (setting, metric of :data:`METRICS`): ``method, encoding, lambda, metric, value``; and
+    each setting's Acc per sequence (``method, encoding, lambda, sequence, acc``; the row's ``acc`` is
+    their mean). ``conflicts[encoding]`` is :func:`stream_conflict` of ``paired`` under each setting's
+    encoding."""
     both = both_detect(paired)
     pair_metrics = {
         encoding: {
@@ -75,11 +84,14 @@ def condition_rows(
         }
         for encoding, c in conflicts.items()
     }
-    rows = []
+    rows, sequences = [], []
     for setting, theta in thetas.items():
         out = method_output(paired, setting, gates)
-        metrics = split_metrics(out, score_candidates(out, paired), paired, theta, acc_variant)
+        scored = score_candidates(out, paired)
+        metrics = split_metrics(out, scored, paired, theta, acc_variant)
         metrics.update(pair_metrics[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
         head = {"method": setting.name, "encoding": setting.encoding, "lambda": setting.lam}
         rows += [{**head, "metric": name, "value": float(metrics[name])} for name in METRICS]
-    return rows
+        acc = acc_per_sequence(out, scored, paired, theta, acc_variant)
+        sequences.append(pd.DataFrame({**head, "sequence": list(paired.sequences), "acc": acc}))
+    return rows, pd.concat(sequences, ignore_index=True)

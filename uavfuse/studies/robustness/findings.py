@@ -1,9 +1,9 @@
 """``findings.md``: what the robustness numbers say, written from them (a rerun on other data rewrites it).
 
-Verdict rule (stated in the file): in a condition (corruption, severity) under one encoding and λ, a
-DBF method *beats* ABF when the mean of its per-seed Acc differences exceeds +:data:`TOLERANCE` and
-every seed's difference has that sign; it *loses* when the mean is below −:data:`TOLERANCE` with every
-seed agreeing; otherwise the two *tie*. Nothing here is tuned: the corruptions are fixed beforehand.
+Every comparison it states is a row of ``tables/differences.csv``: a paired interval over (seed,
+sequence) and a verdict corrected over its family (:mod:`uavfuse.evaluation.statistics`; the scheme is
+stated in the file). The conflict and N-view sections describe measured values and compare nothing.
+Nothing here is tuned: the corruptions are fixed beforehand.
 """
 
 from __future__ import annotations
@@ -13,22 +13,13 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
+from uavfuse.evaluation.statistics import VERDICTS, Family, StatsConfig, describe, scheme
 from uavfuse.report.layout import DISPLAY
 
-TOLERANCE = 0.005
 TOP = 5
 STREAM_OF = {"visible": "rgb", "infrared": "ir"}
 OTHER = {"visible": "ir", "infrared": "rgb"}
 PAIR_METRICS = ("conflict_p99", "conflict_max")
-
-
-def verdict(mean: float, n: int, agree: int) -> str:
-    """``beats`` / ``loses`` / ``ties`` under the module's rule."""
-    if n > 0 and agree == n and mean > TOLERANCE:
-        return "beats"
-    if n > 0 and agree == n and mean < -TOLERANCE:
-        return "loses"
-    return "ties"
 
 
 def _condition(r) -> str:
@@ -65,126 +56,113 @@ def conflict_section(tidy: pd.DataFrame) -> list[str]:
     return [*lines, ""]
 
 
-def comparison_section(paired: pd.DataFrame) -> list[str]:
-    lines = [
-        "## DBF and DBF-doc against ABF (test Acc)",
+def _where(r) -> str:
+    return "clean" if int(r["severity"]) == 0 else f"{r['modality']}/{r['corruption']} s{int(r['severity'])}"
+
+
+def _counts(group: pd.DataFrame) -> dict[str, int]:
+    counts = group.verdict.value_counts()
+    return {v: int(counts.get(v, 0)) for v in VERDICTS}
+
+
+def comparison_section(diff: pd.DataFrame, family: Family | None, stats: StatsConfig) -> list[str]:
+    """DBF and DBF-doc against ABF: verdict counts per encoding and λ, and every decided condition."""
+    rows = diff[diff.family == "dbf vs abf"]
+    lines = ["## DBF and DBF-doc against ABF (test Acc)", ""]
+    if family is None or rows.empty:
+        return [*lines, "Not measured: no condition has both arms.", ""]
+    lines += [
+        scheme(stats, family, "conditions × encodings × λ × {DBF, DBF-doc}"),
         "",
-        f"A method beats ABF in a condition when its mean per-seed Acc difference exceeds +{TOLERANCE} and "
-        f"every seed agrees in sign, loses below −{TOLERANCE} with every seed agreeing, and ties otherwise "
-        "(severity 0, the clean frames, counted once).",
-        "",
-        "| comparison | encoding | λ | beats | ties | loses | largest gain | largest loss |",
-        "|---|---|---|---|---|---|---|---|",
+        "| comparison | encoding | λ | better | equivalent | inconclusive | worse |",
+        "|---|---|---|---|---|---|---|",
     ]
-    acc = paired[paired.metric == "acc"].copy()
-    clean = acc.severity == 0
-    acc = pd.concat([acc[~clean], acc[clean].drop_duplicates(["comparison", "encoding", "lambda"])])
-    acc["verdict"] = [verdict(r.mean, r.n, r.sign_agree) for r in acc.itertuples()]
-    anywhere = False
-    for (comparison, encoding, lam), group in acc.groupby(["comparison", "encoding", "lambda"], sort=False):
-        counts = group.verdict.value_counts()
-        best, worst = group.loc[group["mean"].idxmax()], group.loc[group["mean"].idxmin()]
-        anywhere |= bool((group.verdict != "ties").any())
-        name = "DBF−ABF" if comparison == "dbf_minus_abf" else "DBF-doc−ABF"
+    keyed = rows.assign(
+        encoding=rows.arm_a.str.split("/").str[2], lam=rows.arm_a.str.split("/").str[1].astype(float)
+    )
+    for (comparison, encoding, lam), group in keyed.groupby(["comparison", "encoding", "lam"], sort=False):
+        c = _counts(group)
+        name = "DBF − ABF" if comparison.startswith("dbf −") else "DBF-doc − ABF"
         lines.append(
-            f"| {name} | {encoding} | {lam:g} | {counts.get('beats', 0)} | {counts.get('ties', 0)} | "
-            f"{counts.get('loses', 0)} | {best['mean']:+.4f} ({_condition(best)}) | "
-            f"{worst['mean']:+.4f} ({_condition(worst)}) |"
+            f"| {name} | {encoding} | {lam:g} | {c['better']} | {c['equivalent']} | {c['inconclusive']} | "
+            f"{c['worse']} |"
         )
     lines.append("")
-    if not anywhere:
+    decided = rows[rows.verdict.isin(["better", "worse"])]
+    if decided.empty:
+        c = _counts(rows)
         lines.append(
-            "**No difference anywhere:** in every condition, DBF and DBF-doc tie with ABF under this rule."
+            f"No condition where DBF or DBF-doc is better or worse than ABF at q < {stats.alpha:g}: of the "
+            f"m = {family.m} comparisons, {c['equivalent']} are equivalent (interval inside "
+            f"±{stats.margin:g}) and {c['inconclusive']} inconclusive."
         )
     else:
-        decided = acc[acc.verdict != "ties"].sort_values("mean", key=np.abs, ascending=False).head(2 * TOP)
-        lines.append("Conditions with a verdict (largest first):")
-        lines.append("")
-        lines += [
-            f"- {'DBF' if r['comparison'] == 'dbf_minus_abf' else 'DBF-doc'} {r['verdict']} ABF under "
-            f"{_condition(pd.Series(r))} ({r['encoding']}, λ = {r['lambda']:g}): {r['mean']:+.4f} ± "
-            f"{r['std']:.4f}, {int(r['sign_agree'])}/{int(r['n'])} seeds"
-            for r in decided.to_dict("records")
-        ]
+        lines += ["Conditions with a verdict (largest first):", ""]
+        for r in decided.sort_values("mean", key=np.abs, ascending=False).head(2 * TOP).to_dict("records"):
+            lines.append("- " + describe(f"{r['arm_a']} − {r['arm_b']} under {_where(r)}", r, 4))
     return [*lines, ""]
 
 
-def signal_section(paired: pd.DataFrame, lam: float = 1.0) -> list[str]:
-    """Whether DBF's and DBF-doc's u flags failures better than ABF's: the paired differences in
-    ``auroc_fail_u`` at ``lam``, where they are largest."""
-    auroc = paired[(paired.metric == "auroc_fail_u") & (paired["lambda"] == lam)].dropna(subset=["mean"])
-    if auroc.empty:
+def signal_section(paired: pd.DataFrame) -> list[str]:
+    """Where the AUROC of u (pooled over frames) stands: its per-seed differences are in the paired table;
+    no interval is computed for them, so no conclusion is drawn."""
+    if paired[paired.metric == "auroc_fail_u"].dropna(subset=["mean"]).empty:
         return []
-    lines = [
-        f"## u as a failure signal (AUROC of u for a reported box with IoU < 0.5, λ = {lam:g})",
+    return [
+        "## u as a failure signal",
         "",
-        "Mean over conditions of the paired difference against ABF, and the conditions where it is largest:",
+        "The AUROC of u for a reported box with IoU < 0.5 is pooled over frames; its per-seed differences "
+        "against ABF are in `tables/paired_differences.csv`. They carry no interval, so this file draws no "
+        "conclusion from them.",
         "",
     ]
-    for (comparison, encoding), group in auroc.groupby(["comparison", "encoding"], sort=False):
-        name = "DBF−ABF" if comparison == "dbf_minus_abf" else "DBF-doc−ABF"
-        if (group["mean"] == 0).all():
-            lines.append(f"- {name}, {encoding}: 0 in every condition (the same u ranking as ABF).")
-            continue
-        top = group.sort_values("mean", ascending=False).head(3)
-        where = "; ".join(
-            f"{_condition(r)} {r.mean:+.3f} ({int(r.sign_agree)}/{int(r.n)} seeds)" for r in top.itertuples()
-        )
-        lines.append(f"- {name}, {encoding}: mean {group['mean'].mean():+.4f}; largest: {where}.")
-    return [*lines, ""]
 
 
-def fusion_section(tidy: pd.DataFrame, encoding: str = "vacuous") -> list[str]:
-    """Where fusion (ABF, whose box is DMS's) falls below the better single stream, on mean Acc."""
-    acc = tidy[(tidy.metric == "acc") & (tidy.encoding == encoding) & (tidy["lambda"] == 1.0)]
-    table = acc.pivot_table(index=["modality", "corruption", "severity"], columns="method", values="mean")
-    if not {"abf", "ir", "rgb"} <= set(table.columns):
+def fusion_section(diff: pd.DataFrame, family: Family | None, stats: StatsConfig) -> list[str]:
+    """ABF against the better single stream (chosen on clean val): verdict counts per encoding and the
+    conditions where ABF is worse or better."""
+    rows = diff[diff.family == "fused vs better single"]
+    if family is None or rows.empty:
         return []
-    gap = (table["abf"] - table[["ir", "rgb"]].max(axis=1)).dropna()
-    clean = gap.index.get_level_values("severity") == 0
-    gap = pd.concat([gap[clean].head(1), gap[~clean]])  # the clean frames counted once
-    below = gap[gap < -TOLERANCE].sort_values()
     lines = [
         "## Fusion against the better single stream (test Acc)",
         "",
-        f"ABF ({encoding} encoding) is at least as good as the better of IR and RGB (within {TOLERANCE}) "
-        f"in {int((gap >= -TOLERANCE).sum())} of {len(gap)} conditions; it falls below it in {len(below)}"
-        + (":" if len(below) else "."),
+        scheme(stats, family, "conditions × encodings"),
         "",
     ]
-    for key, value in below.head(2 * TOP).items():
-        row = table.loc[key]
-        better = "IR" if row["ir"] >= row["rgb"] else "RGB"
+    for encoding, group in rows.groupby(rows.arm_a.str.split("/").str[2], sort=False):
+        c = _counts(group)
+        single = DISPLAY.get(group.arm_b.iloc[0].split("/")[0], group.arm_b.iloc[0])
         lines.append(
-            f"- {key[0]}/{key[1]} s{int(key[2])}: {value:+.3f} (ABF {row['abf']:.3f} against {better} "
-            f"{max(row['ir'], row['rgb']):.3f})"
+            f"- **{encoding} encoding**, ABF − {single} (the better single stream on clean val) over "
+            f"{len(group)} conditions: better in {c['better']}, equivalent in {c['equivalent']}, "
+            f"inconclusive in {c['inconclusive']}, worse in {c['worse']}."
         )
+        for verdict_name in ("worse", "better"):
+            chosen = group[group.verdict == verdict_name].sort_values("mean", key=np.abs, ascending=False)
+            for r in chosen.head(TOP).to_dict("records"):
+                lines.append("  - " + describe(f"ABF − {single} under {_where(r)}", r))
     return [*lines, ""]
 
 
-def sanity_section(tidy: pd.DataFrame) -> list[str]:
+def sanity_section(tidy: pd.DataFrame, diff: pd.DataFrame, stats: StatsConfig) -> list[str]:
+    """Each stream under its own reference corruption at severity 4 against clean (with its interval), and
+    whether a single-modality corruption leaves the other stream's own metrics untouched."""
     lines = ["## Sanity checks", ""]
-    for modality, corruption in (("infrared", "crossover"), ("visible", "low_light")):
-        method = STREAM_OF[modality]
-        acc = _value(tidy, "acc", method, modality=modality, corruption=corruption)
-        if acc.empty or 4 not in set(acc.severity):
-            continue
-        clean, worst = acc[acc.severity == 0]["mean"].iloc[0], acc[acc.severity == 4]["mean"].iloc[0]
-        lines.append(
-            f"- {modality} {corruption} at severity 4: {DISPLAY[method]} Acc {worst:.3f} against "
-            f"{clean:.3f} clean ({'lower' if worst < clean else 'NOT lower'})."
-        )
+    for r in diff[diff.family == "sanity"].to_dict("records"):
+        lines.append("- " + describe(f"{r['arm_a']} Acc under {_where(r)} − clean", r))
     own = tidy[~tidy.metric.isin(PAIR_METRICS)]  # C is the pair's, not a stream's own
     single = own[own.method.isin(OTHER.values()) & own.modality.isin(OTHER)]
     other = single[single.method == single.modality.map(OTHER)]
-    clean = other[other.severity == 0].set_index(["corruption", "modality", "method", "encoding", "metric"])[
-        "mean"
-    ]
-    shifted = other.set_index(["corruption", "modality", "method", "encoding", "metric"])["mean"] - clean
+    index = ["corruption", "modality", "method", "encoding", "metric"]
+    clean = other[other.severity == 0].set_index(index)["mean"]
+    shifted = other.set_index(index)["mean"] - clean
     if shifted.notna().any():
+        largest = float(np.nanmax(np.abs(shifted.to_numpy())))
+        state = "untouched" if largest == 0 else "changed: the corruption reaches the other stream"
         lines.append(
             f"- The other stream's own metrics under a single-modality corruption: largest change "
-            f"{np.nanmax(np.abs(shifted.to_numpy())):.3g} (0 means untouched, as it must be)."
+            f"{largest:.3g} ({state})."
         )
     return [*lines, ""]
 
@@ -200,14 +178,23 @@ def views_section(views: pd.DataFrame, extra: str) -> list[str]:
 
 
 def findings(
-    tidy: pd.DataFrame, paired: pd.DataFrame, views: pd.DataFrame | None, about: Mapping[str, str]
+    tidy: pd.DataFrame,
+    paired: pd.DataFrame,
+    diff: pd.DataFrame,
+    families: Mapping[str, Family],
+    stats: StatsConfig,
+    views: pd.DataFrame | None,
+    about: Mapping[str, str],
 ) -> str:
-    """The text of ``findings.md``; ``about`` lists the run's facts (data, seeds, frames, θ rule)."""
+    """The text of ``findings.md``: ``tidy`` and ``paired`` the seed-level tables, ``diff`` and ``families``
+    the comparisons (:mod:`uavfuse.studies.robustness.differences`); ``about`` lists the run's facts."""
     head = ["# Robustness findings", "", "Generated from the numbers of this run; do not edit by hand.", ""]
     head += [f"- **{k}:** {v}" for k, v in about.items()]
-    parts = [*head, "", *conflict_section(tidy), *comparison_section(paired), *signal_section(paired)]
-    parts += fusion_section(tidy)
-    parts += sanity_section(tidy)
+    parts = [*head, "", *conflict_section(tidy)]
+    parts += comparison_section(diff, families.get("dbf vs abf"), stats)
+    parts += signal_section(paired)
+    parts += fusion_section(diff, families.get("fused vs better single"), stats)
+    parts += sanity_section(tidy, diff, stats)
     if views is not None and not views.empty:
         parts += views_section(views, about.get("extra view", "an extra view"))
     return "\n".join(parts)

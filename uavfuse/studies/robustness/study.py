@@ -20,14 +20,16 @@ import pandas as pd
 from omegaconf import DictConfig, OmegaConf
 
 from uavfuse.errors import ConfigError
-from uavfuse.evaluation.scoring import calibrated_thetas, method_output
+from uavfuse.evaluation.scoring import acc_per_sequence, calibrated_thetas, method_output, score_candidates
+from uavfuse.evaluation.statistics import stats_config
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import METHODS, Method, stream_conflict
-from uavfuse.names import EVAL_SPLITS
+from uavfuse.names import EVAL_SPLITS, STREAM_METHODS
 from uavfuse.report.render import write_table
 from uavfuse.studies.base import FolderStudy
 from uavfuse.studies.robustness import figures
 from uavfuse.studies.robustness.conditions import Condition, conditions, parse_corruption
+from uavfuse.studies.robustness.differences import differences, sequence_frame
 from uavfuse.studies.robustness.evaluate import (
     both_detect,
     condition_rows,
@@ -75,14 +77,31 @@ def _tag(rows: list[dict], **head) -> list[dict]:
     return [{**head, **row} for row in rows]
 
 
+def _clean_val_acc(val, thetas, gates, variant, seed: int) -> list[dict]:
+    """Clean val Acc of the single streams at their θ (``seed, method, encoding, value``): the choice of
+    the better single stream."""
+    rows = []
+    for setting, theta in thetas.items():
+        if setting.name in STREAM_METHODS:
+            out = method_output(val, setting, gates)
+            acc = acc_per_sequence(out, score_candidates(out, val), val, theta, variant)
+            rows.append(
+                {"seed": seed, "method": setting.name, "encoding": setting.encoding, "value": np.nanmean(acc)}
+            )
+    return rows
+
+
 def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, keep):
-    """Seed-level metric rows of every condition, the C samples (vacuous) and the N-view rows."""
+    """Seed-level metric rows of every condition, their per-sequence Acc, the clean val Acc of the single
+    streams, the C samples (vacuous) and the N-view rows."""
     rb = cfg.robustness
     gates = {e: load_gate(a) for e, a in inputs.gates.items()}
     variant = cfg.eval.acc_variant
-    thetas = calibrated_thetas(paired_views(inputs.clean["val"], {}, 1), chosen, gates, variant)
+    val = paired_views(inputs.clean["val"], {}, 1)
+    thetas = calibrated_thetas(val, chosen, gates, variant)
+    choice = _clean_val_acc(val, thetas, gates, variant, inputs.seed)
     clean = inputs.clean[rb.split]
-    rows, conflicts = [], {}
+    rows, sequences, conflicts = [], [], {}
     for condition in conds:
         streams = condition_streams(condition, inputs.seed, cfg.modalities, rb.split)
         paired = paired_views(clean, {s.view: artifacts[s] for s in streams}, stride)
@@ -94,7 +113,9 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
             "split": rb.split,
         }
         c = {encoding: stream_conflict(paired, encoding) for encoding in rb.encodings}
-        rows += _tag(condition_rows(paired, thetas, gates, variant, c), **head)
+        metric_rows, per_sequence = condition_rows(paired, thetas, gates, variant, c)
+        rows += _tag(metric_rows, **head)
+        sequences.append(per_sequence.assign(**head))
         both = both_detect(paired)
         for encoding, values in c.items():
             conflicts[(encoding, condition.scope, condition.name, condition.severity)] = values[both]
@@ -108,8 +129,10 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
         test = paired_views(clean, by_split.get(rb.split, {}), stride)
         view_thetas = calibrated_thetas(val, chosen_views, gates, variant)
         c = {encoding: stream_conflict(test, encoding) for encoding in rb.encodings}
-        view_rows += _tag(condition_rows(test, view_thetas, gates, variant, c), seed=inputs.seed, views=label)
-    return rows, conflicts, view_rows
+        view_rows += _tag(
+            condition_rows(test, view_thetas, gates, variant, c)[0], seed=inputs.seed, views=label
+        )
+    return rows, sequences, choice, conflicts, view_rows
 
 
 def _uncertainty_samples(keep, tidy: pd.DataFrame):
@@ -154,11 +177,15 @@ class Built:
 
 @dataclass(frozen=True)
 class Evaluated:
-    """The per-seed metric rows as tidy tables, the N-view rows, the C samples per (encoding, scope,
-    corruption, severity), each (seed, condition)'s paired frames and θs, and the report's ``about``."""
+    """The per-seed metric rows as tidy tables, the per-sequence Acc and the paired comparisons with their
+    families, the N-view rows, the C samples per (encoding, scope, corruption, severity), each (seed,
+    condition)'s paired frames and θs, and the report's ``about``."""
 
     tidy: pd.DataFrame
     paired: pd.DataFrame
+    per_sequence: pd.DataFrame
+    differences: pd.DataFrame
+    families: dict
     views: pd.DataFrame
     conflicts: dict[tuple, np.ndarray]
     keep: dict[tuple, tuple]
@@ -217,12 +244,14 @@ class RobustnessStudy(FolderStudy):
     def evaluate(self, built: Built) -> Evaluated:
         cfg, rb = self.cfg, self.cfg.robustness
         seeds = list(built.inputs)
-        rows, views, conflicts, keep = [], [], {}, {}
+        rows, sequences, choice, views, conflicts, keep = [], [], [], [], {}, {}
         for seed in self.progress("evaluate", seeds, "seeds"):
-            seed_rows, seed_conflicts, view_rows = _evaluate_seed(
+            seed_rows, seed_sequences, seed_choice, seed_conflicts, view_rows = _evaluate_seed(
                 cfg, built.inputs[seed], built.conditions, built.artifacts, built.settings, built.stride, keep
             )
             rows += seed_rows
+            sequences += seed_sequences
+            choice += seed_choice
             views += view_rows
             for key, c in seed_conflicts.items():
                 conflicts[key] = np.concatenate([conflicts.get(key, np.empty(0)), c])
@@ -239,8 +268,25 @@ class RobustnessStudy(FolderStudy):
             "extra view": f"the {view.modality} detector on {view.corruption} severity {view.severity} "
             f"({view.name})",
         }
+        per_sequence = sequence_frame(sequences)
+        with self.phase("statistics"):
+            table, families = differences(
+                per_sequence,
+                pd.DataFrame(choice),
+                list(rb.encodings),
+                list(rb.lambdas),
+                stats_config(cfg.stats),
+            )
         return Evaluated(
-            robustness_tidy(seed_rows), paired_tidy(seed_rows), pd.DataFrame(views), conflicts, keep, about
+            robustness_tidy(seed_rows),
+            paired_tidy(seed_rows),
+            per_sequence,
+            table,
+            families,
+            pd.DataFrame(views),
+            conflicts,
+            keep,
+            about,
         )
 
     def write(self, evaluated: Evaluated, folder: Path) -> None:
@@ -252,6 +298,8 @@ class RobustnessStudy(FolderStudy):
         ]
         for table in tables:
             write_table(table, folder / "tables")
+        ev.differences.to_csv(folder / "tables" / "differences.csv", index=False)
+        ev.per_sequence.to_csv(folder / "per_sequence.csv", index=False)
         figure_dir = folder / "figures"
         for encoding in dict.fromkeys(ev.tidy.encoding):
             path = figure_dir / f"acc_severity_{encoding}.png"
@@ -262,7 +310,8 @@ class RobustnessStudy(FolderStudy):
             figures.conflict_figure(of_encoding, encoding, path)
         title, u_samples = _uncertainty_samples(ev.keep, ev.tidy)
         figures.uncertainty_figure(u_samples, title, figure_dir / "u_fused_right_wrong.png")
-        text = findings(ev.tidy, ev.paired, views_table(ev.views).tidy, ev.about)
+        stats = stats_config(self.cfg.stats)
+        text = findings(ev.tidy, ev.differences, ev.families, stats, views_table(ev.views).tidy, ev.about)
         (folder / "findings.md").write_text(text, encoding="utf-8")
 
     def params(self) -> dict:

@@ -1,0 +1,182 @@
+"""The robustness study's paired comparisons on test Acc (:mod:`uavfuse.evaluation.statistics`):
+``tables/differences.csv`` and the per-sequence numbers they resample.
+
+Each family is adjusted on its own:
+
+- ``dbf vs abf``: DBF and DBF-doc against ABF per condition, encoding and λ (the clean frames, severity 0,
+  counted once as condition ``clean``);
+- ``fused vs better single``: ABF (λ = 1) against the better single stream per condition and encoding, the
+  stream chosen once per encoding on the clean val split (the higher mean Acc over seeds; IR on a tie);
+- ``sanity``: each stream under its own modality's reference corruption (infrared crossover, visible low
+  light) at severity 4 against the clean frames.
+
+Arms are ``method/λ/encoding`` as in the main report; every arm of a contrast is scored on the same test
+sequences and seeds. Rows carry the condition (``corruption, modality, severity``) beside the main
+report's columns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import pandas as pd
+
+from uavfuse.evaluation.statistics import Family, StatsConfig, compare, sequence_mean
+
+CONDITION = ["corruption", "modality", "severity"]
+SETTING = ["method", "encoding", "lambda"]
+SEQUENCE_COLUMNS = [*CONDITION, "split", *SETTING, "seed", "sequence", "metric", "value"]
+COLUMNS = [
+    "family",
+    "comparison",
+    *CONDITION,
+    "split",
+    "metric",
+    "arm_a",
+    "arm_b",
+    "mean",
+    "ci_lo",
+    "ci_hi",
+    "se",
+    "p",
+    "q",
+    "verdict",
+    "n_seeds",
+    "n_sequences",
+]
+BASELINE = "abf"
+CHALLENGERS = ("dbf", "dbf_doc")
+SANITY = {"infrared": ("crossover", "ir"), "visible": ("low_light", "rgb")}
+FUSED_LAMBDA = 1.0
+FAMILIES = ("dbf vs abf", "fused vs better single", "sanity")
+
+
+def label(method: str, lam: float, encoding: str) -> str:
+    return f"{method}/{float(lam)!r}/{encoding}"
+
+
+class _Arms:
+    """Per-sequence Acc matrices [seeds × sequences] per (condition, setting), one sequence order."""
+
+    def __init__(self, per_sequence: pd.DataFrame) -> None:
+        acc = per_sequence[per_sequence.metric == "acc"]
+        self.seeds = tuple(sorted(int(s) for s in acc.seed.unique()))
+        self.sequences = sorted(acc.sequence.astype(str).unique())
+        wide = acc.pivot_table(
+            index=[*CONDITION, *SETTING, "seed"], columns="sequence", values="value", dropna=False
+        ).reindex(columns=self.sequences)
+        self._cells = {}
+        for key, block in wide.groupby(level=list(range(len(CONDITION) + len(SETTING))), sort=False):
+            seeds = block.index.get_level_values("seed").astype(int)
+            matrix = np.full((len(self.seeds), len(self.sequences)), np.nan)
+            matrix[[self.seeds.index(s) for s in seeds]] = block.to_numpy(float)
+            self._cells[key] = sequence_mean(self.seeds, matrix)
+
+    def get(self, condition: tuple, setting: tuple):
+        """The arm of ``setting`` (method, λ, encoding) under ``condition``, None when not evaluated."""
+        method, lam, encoding = setting
+        return self._cells.get((*condition, method, encoding, float(lam)))
+
+
+def _conditions(per_sequence: pd.DataFrame) -> list[tuple]:
+    """Every condition once, the clean frames as the first corruption's severity 0."""
+    found = per_sequence[CONDITION].drop_duplicates().itertuples(index=False, name=None)
+    out, clean = [], None
+    for condition in found:
+        if condition[2] == 0:
+            if clean is not None:
+                continue
+            clean = condition
+        out.append(tuple(condition))
+    return out
+
+
+def better_single(choice: pd.DataFrame, encoding: str) -> str | None:
+    """The single stream with the higher mean clean-val Acc under ``encoding`` (``choice``: seed, method,
+    encoding, value rows); IR on a tie; None if neither was evaluated."""
+    means = choice[choice.encoding == encoding].groupby("method")["value"].mean().dropna()
+    if means.empty:
+        return None
+    return max(sorted(means.index), key=lambda m: (means[m], m == "ir"))
+
+
+def _rows(planned: Sequence[tuple], contrasts, config: StatsConfig) -> tuple[pd.DataFrame, Family]:
+    family = compare(contrasts, config)
+    head = pd.DataFrame(
+        [
+            {
+                "family": name,
+                "comparison": comparison,
+                "corruption": "clean" if cond[2] == 0 else cond[0],
+                "modality": "—" if cond[2] == 0 else cond[1],
+                "severity": int(cond[2]),
+                "split": "test",
+                "metric": "acc",
+                "arm_a": a,
+                "arm_b": b,
+            }
+            for name, comparison, cond, a, b in planned
+        ],
+        columns=COLUMNS[: COLUMNS.index("mean")],
+    )
+    return pd.concat([head, family.table], axis=1)[COLUMNS], family
+
+
+def differences(
+    per_sequence: pd.DataFrame, choice: pd.DataFrame, encodings: Sequence[str], lambdas, config: StatsConfig
+) -> tuple[pd.DataFrame, dict[str, Family]]:
+    """Every family's rows (module docs) and each family's facts (its m and p source), by family name."""
+    arms = _Arms(per_sequence)
+    conds = _conditions(per_sequence)
+    plans: dict[str, tuple[list, list]] = {name: ([], []) for name in FAMILIES}
+
+    def add(family: str, comparison: str, cond: tuple, a_key: tuple, b_key: tuple, b_cond=None) -> None:
+        a, b = arms.get(cond, a_key), arms.get(b_cond or cond, b_key)
+        if a is not None and b is not None:
+            plans[family][0].append((family, comparison, cond, label(*a_key), label(*b_key)))
+            plans[family][1].append([(1.0, a), (-1.0, b)])
+
+    for cond in conds:
+        for encoding in encodings:
+            for lam in lambdas:
+                for method in CHALLENGERS:
+                    add(
+                        "dbf vs abf",
+                        f"{method} − abf",
+                        cond,
+                        (method, lam, encoding),
+                        (BASELINE, 1.0, encoding),
+                    )
+            single = better_single(choice, encoding)
+            if single is not None:
+                add(
+                    "fused vs better single",
+                    f"abf − {single} (chosen on clean val)",
+                    cond,
+                    (BASELINE, FUSED_LAMBDA, encoding),
+                    (single, 1.0, encoding),
+                )
+    clean = next((c for c in conds if c[2] == 0), None)
+    for modality, (corruption, method) in SANITY.items():
+        hit = [c for c in conds if c[0] == corruption and c[1] == modality and c[2] == 4]
+        if hit and clean is not None:
+            for encoding in encodings[:1]:
+                key = (method, 1.0, encoding)
+                add("sanity", f"{method}: severity 4 − clean", hit[0], key, key, clean)
+    frames, families = [], {}
+    for name, (planned, contrasts) in plans.items():
+        if planned:
+            rows, families[name] = _rows(planned, contrasts, config)
+            frames.append(rows)
+    table = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=COLUMNS)
+    return table, families
+
+
+def sequence_frame(parts: Sequence[pd.DataFrame]) -> pd.DataFrame:
+    """The tidy per-sequence rows (:data:`SEQUENCE_COLUMNS`) from the evaluation's per-sequence frames."""
+    if not parts:
+        return pd.DataFrame(columns=SEQUENCE_COLUMNS)
+    acc = pd.concat(parts, ignore_index=True).rename(columns={"acc": "value"}).assign(metric="acc")
+    acc["lambda"] = acc["lambda"].astype(float)
+    return acc[SEQUENCE_COLUMNS]
