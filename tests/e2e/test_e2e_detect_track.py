@@ -40,6 +40,11 @@ def test_the_detect_track_study_trains_trackers_once_and_writes_its_report(detec
         assert (out / "tables" / f"detect_track.{ext}").is_file()
     assert len(list((out / "figures").glob("signals_*.png"))) == 6
     assert "## Which explanation the numbers support" in (out / "findings.md").read_text()
+    diff = pd.read_csv(out / "tables" / "differences.csv")
+    assert {"data", "configuration", "arm_a", "arm_b", "mean", "ci_lo", "ci_hi", "q", "verdict"} <= set(diff)
+    assert "detect-track vs detect" in set(diff.family)
+    per_sequence = pd.read_csv(out / "per_sequence.csv")
+    assert set(per_sequence.configuration) >= {"detect", "detect_track_peak"}
     # detect-only on the study's own data is the main study's decision: its test Acc, seed for seed
     evals = runs(main_job, "smoke")
     main_acc = evals[evals["tags.encoding"] == "vacuous"].groupby("tags.fusion")["metrics.test/acc"].mean()

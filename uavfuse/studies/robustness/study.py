@@ -311,7 +311,8 @@ class RobustnessStudy(FolderStudy):
         title, u_samples = _uncertainty_samples(ev.keep, ev.tidy)
         figures.uncertainty_figure(u_samples, title, figure_dir / "u_fused_right_wrong.png")
         stats = stats_config(self.cfg.stats)
-        text = findings(ev.tidy, ev.differences, ev.families, stats, views_table(ev.views).tidy, ev.about)
+        views = views_table(ev.views).tidy
+        text = findings(ev.tidy, ev.paired, ev.differences, ev.families, stats, views, ev.about)
         (folder / "findings.md").write_text(text, encoding="utf-8")
 
     def params(self) -> dict:
