@@ -81,7 +81,9 @@ def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job
     findings = (out / "findings.md").read_text()
     assert "## DBF and DBF-doc against ABF" in findings and "## N views" in findings
     diff = pd.read_csv(out / "tables" / "differences.csv")
-    assert {"corruption", "modality", "severity", "arm_a", "arm_b", "mean", "ci_lo", "ci_hi", "q"} <= set(diff)
+    assert {"corruption", "modality", "severity", "arm_a", "arm_b", "mean", "ci_lo", "ci_hi", "q"} <= set(
+        diff
+    )
     assert set(diff.family) >= {"dbf vs abf", "fused vs better single"}
     better = diff[diff.verdict == "better"]
     assert ((better.ci_lo > 0) & (better.q < 0.05)).all()

@@ -94,3 +94,23 @@ def test_the_fused_opinions_are_the_evaluations():
         DetectTrack(Method("dbf"), THRESHOLDS, {"infrared": ScriptedTracker([])}).step(
             {"infrared": NONE}, {"infrared": FRAME}
         )
+
+
+def test_naive_switches_on_its_own_gate_signal_and_reports_it():
+    # naive: b = mean of the beliefs, u = mean of the u's; its gate signal is 1 − b(uav), not u
+    dets = {
+        "visible": detection([1.0, 1.0, 4.0, 4.0], 0.8, 0.15, 0.2),
+        "infrared": detection([3.0, 3.0, 2.0, 2.0], 0.6, 0.05, 0.3),
+    }
+    frames = {m: FRAME for m in dets}
+    naive = Method("naive")
+    u_passes = Thresholds(
+        cls_det=0.2, loc_det=0.5, cls_trk=0.5, loc_trk=0.8
+    )  # u 0.10 < 0.2, 1 − b = 0.3 is not
+    outcome = DetectTrack(naive, u_passes, {m: ScriptedTracker([]) for m in dets}).step(dets, frames)
+    assert outcome.u == pytest.approx(0.1) and outcome.signal == pytest.approx(1 - 0.7)
+    assert outcome.reported is False  # decided on 1 − b(uav) = 0.3 ≥ 0.2, although u = 0.1 would pass
+    passes = Thresholds(cls_det=0.35, loc_det=0.5, cls_trk=0.5, loc_trk=0.8)
+    assert DetectTrack(naive, passes, {m: ScriptedTracker([]) for m in dets}).step(dets, frames).reported
+    dbf = DetectTrack(Method("dbf"), u_passes, {m: ScriptedTracker([]) for m in dets}).step(dets, frames)
+    assert dbf.signal == dbf.u  # an uncertainty-gated method's signal is its u

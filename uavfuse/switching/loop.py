@@ -5,8 +5,8 @@ columns' outputs, :class:`~uavfuse.fusion.methods.StreamOutputs` of one frame) a
 fuses the detections with the evaluation's code (:func:`~uavfuse.fusion.methods.decide`: operator, DMS, the
 gate signal), and, in TRACK, the trackers' outputs the same way (a tracker always reports a box; its
 ``objectness`` is the peak's score, for the objectness encoding). The state machine
-(:class:`~uavfuse.switching.switcher.Switcher`) decides from the two fused signals (the gate signal as
-u_fused, σ̂² of the DMS box as σ̂²_best):
+(:class:`~uavfuse.switching.switcher.Switcher`) decides from the two fused signals (the gate signal —
+u_fused, or 1 − b_fused(uav) for ``naive`` and ``gated`` — against θ_cls, σ̂² of the DMS box as σ̂²_best):
 
 - a frame decided by a passing tracking reports the trackers' DMS box;
 - otherwise the detection decides it; when it passes, it reports the detection's DMS box and starts (or
@@ -49,7 +49,9 @@ class Tracker(Protocol):
 class FrameOutcome(NamedTuple):
     """One frame decided: ``state`` (DETECT or TRACK: the branch that decided it), ``reported``, the fused
     ``b_uav``, ``b_bg``, ``u`` and ``sigma2`` of that branch, its DMS ``source`` (a modality, or None),
-    ``box`` (``[x, y, w, h]`` in the source's pixels; NaN when none) and AP's ranking ``score``."""
+    ``box`` (``[x, y, w, h]`` in the source's pixels; NaN when none), AP's ranking ``score`` and the
+    branch's gate ``signal`` (what θ_cls is compared with: u_fused, or 1 − b_fused(uav) for ``naive`` and
+    ``gated``)."""
 
     state: str
     reported: bool
@@ -60,6 +62,7 @@ class FrameOutcome(NamedTuple):
     source: str | None
     box: np.ndarray
     score: float
+    signal: float
 
 
 def tracked_outputs(tracked: TrackedBox | None) -> StreamOutputs:
@@ -101,6 +104,7 @@ def _outcome(state: str, reported: bool, decisions: Decisions) -> FrameOutcome:
         decisions.modalities[source] if source >= 0 else None,
         decisions.box[0].numpy().astype(np.float64),
         float(decisions.score[0]),
+        float(decisions.gate_signal[0]),
     )
 
 

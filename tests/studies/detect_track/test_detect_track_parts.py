@@ -33,7 +33,7 @@ def _paired(n: int, sequences: np.ndarray) -> PairedFrames:
     return PairedFrames(("a", "b"), sequences, frames, {"infrared": stream}, None)
 
 
-def _frames(track, reported, u, sigma2, iou_ok):
+def _frames(track, reported, u, sigma2, iou_ok, signal=None):
     n = len(track)
     box = np.where(np.asarray(iou_ok)[:, None], [10.0, 10.0, 10.0, 10.0], [50.0, 50.0, 5.0, 5.0])
     out = MethodOutput(
@@ -48,7 +48,8 @@ def _frames(track, reported, u, sigma2, iou_ok):
         sigma2=np.asarray(sigma2, float),
     )
     ok = np.asarray(iou_ok)
-    return RunFrames(np.asarray(track), out, Scored(np.ones(n, bool), ok, np.where(ok, 1.0, 0.0)))
+    signal = np.asarray(u if signal is None else signal, float)  # u: an uncertainty-gated method's signal
+    return RunFrames(np.asarray(track), out, Scored(np.ones(n, bool), ok, np.where(ok, 1.0, 0.0)), signal)
 
 
 def test_thresholds_are_the_95th_percentiles_of_successful_starts_and_maintained_frames():
@@ -68,6 +69,15 @@ def test_thresholds_are_the_95th_percentiles_of_successful_starts_and_maintained
         _frames([False, False], [True, True], [0.1, 0.2], [1, 2], [False, False]), permissive(0.5)
     )
     assert none == Thresholds(0.5, math.inf, permissive(0.5).cls_trk, math.inf)
+
+
+def test_naive_thresholds_are_percentiles_of_its_own_gate_signal():
+    # a naive run: its switch compared 1 − b_fused(uav) with θ_cls, so that is what calibration reads, not u
+    track, reported, ok = [False, False, True, True], [True] * 4, [True] * 4
+    u, one_minus_b = [0.01, 0.02, 0.03, 0.04], [0.3, 0.4, 0.5, 0.6]
+    got = calibrated_thresholds(_frames(track, reported, u, [1.0] * 4, ok, one_minus_b), permissive(0.5))
+    assert got.cls_det == pytest.approx(np.percentile([0.3, 0.4], 95))
+    assert got.cls_trk == pytest.approx(np.percentile([0.5, 0.6], 95))
 
 
 def test_track_share_and_switches_count_within_sequences_only():

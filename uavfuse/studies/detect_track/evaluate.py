@@ -12,7 +12,8 @@ reported set) and are scored by the evaluation (:func:`~uavfuse.evaluation.scori
 per 100 frames).
 
 Calibration (:func:`calibrated_thresholds`, one pass on val with permissive thresholds: detection at the
-method's θ_cls with any σ̂², tracking at any u and σ̂²): the 95th percentiles of u_fused and σ̂²_best over
+method's θ_cls with any σ̂², tracking at any u and σ̂²): the 95th percentiles of the gate signal (u_fused;
+1 − b_fused(uav) for ``naive``, the signal the switch compares with θ_cls) and of σ̂²_best over
 successful initiations (DETECT frames that started tracking on the target, IoU ≥ 1e-5) and over frames
 where tracking was maintained on the target (TRACK frames, IoU ≥ 1e-5); a group without frames keeps the
 permissive value.
@@ -54,12 +55,14 @@ class Run:
 @dataclass(frozen=True)
 class RunFrames:
     """A run's per-frame results over a split's paired frames: ``state`` (True: TRACK), the method's
-    ``output`` and its ground truth under the evaluation's protocol (``scored``: each frame's IoU with its
-    source stream's ground truth, 0 without a box)."""
+    ``output``, its ground truth under the evaluation's protocol (``scored``: each frame's IoU with its
+    source stream's ground truth, 0 without a box) and ``signal``, the deciding branch's gate signal (what
+    the switch compared with θ_cls: u_fused, or 1 − b_fused(uav) for ``naive``)."""
 
     track: np.ndarray
     output: MethodOutput
     scored: Scored
+    signal: np.ndarray
 
 
 def run_split(
@@ -102,7 +105,8 @@ def run_split(
 def _run_frames(run: Run, outcomes: list, paired: PairedFrames) -> RunFrames:
     name = run.method.name
     output, track = outcomes_output(name, method_modalities(name, tuple(paired.streams)), outcomes)
-    return RunFrames(track, output, score_candidates(output, paired))
+    signal = np.array([o.signal for o in outcomes], dtype=np.float64)
+    return RunFrames(track, output, score_candidates(output, paired), signal)
 
 
 def run_metrics(frames: RunFrames, paired: PairedFrames, variant: str) -> dict[str, float]:
@@ -141,8 +145,8 @@ def calibrated_thresholds(frames: RunFrames, start: Thresholds) -> Thresholds:
         return float(np.percentile(chosen, PERCENTILE)) if chosen.size else fallback
 
     return Thresholds(
-        cls_det=p95(out.uncertainty, started, start.cls_det),
+        cls_det=p95(frames.signal, started, start.cls_det),
         loc_det=p95(out.sigma2, started, start.loc_det),
-        cls_trk=p95(out.uncertainty, maintained, start.cls_trk),
+        cls_trk=p95(frames.signal, maintained, start.cls_trk),
         loc_trk=p95(out.sigma2, maintained, start.loc_trk),
     )

@@ -262,7 +262,11 @@ class DetectTrackStudy(FolderStudy):
             raise ConfigError("detect_track needs every frame's record: data.frame_stride must be 1")
         unknown = sorted(set(dt.methods) - set(STREAM_METHODS) - set(BELIEF_FUSION))
         if unknown:
-            raise ConfigError(f"detect_track.methods: {unknown} are not uncertainty-gated fusion methods")
+            raise ConfigError(
+                f"detect_track.methods: {unknown} cannot run detect-track here (known: ir, rgb, "
+                f"{', '.join(BELIEF_FUSION)}; 'gated' needs its trained gate, which detect-track does not "
+                "load, and 'dms' has no fused opinion)"
+            )
         check_architecture(dt)
         self.seeds = [int(s) for s in self.cfg.seeds]
         self.detectors = {seed: _main_job(self.cfg, seed)[0] for seed in self.seeds}  # fail before any work
