@@ -293,3 +293,22 @@ def test_calibrated_thetas_are_the_jobs_theta_per_method_and_the_gated_one_reads
     for method in methods[:2]:
         job = evaluate_method(splits, method, acc_variant="antiuav")
         assert thetas[method] == job.metrics["val/theta_cls"]
+
+
+def test_common_ground_truth_scores_a_single_stream_on_either_modality():
+    # frame 1: only the visible camera sees the target, IR detects nothing there
+    ir = make_records([(GT, (GT, 0.9, 0.0, 0.02, 0.9)), (None, None)], "c")
+    rgb = make_records([(GT, (GT, 0.9, 0.0, 0.02, 0.9)), (GT, (GT, 0.9, 0.0, 0.02, 0.9))], "c")
+    paired = pair_records({"infrared": ir, "visible": rgb})
+    ev = evaluate_method({"val": paired, "test": paired}, Method("ir"), theta=0.5)
+    # own labels: both IR frames right (a hit, a correct "absent"); common: frame 1 is a miss of 2 present
+    assert ev.metrics["test/acc"] == pytest.approx(1.0)
+    assert ev.metrics["test/common_acc"] == pytest.approx(1 / 2 - 0.2 * (1 / 2) ** 0.3)
+    assert ev.metrics["test/common_miou"] == pytest.approx(0.5) and ev.metrics["test/miou"] == pytest.approx(
+        1.0
+    )
+    table = ev.tables["tables/per_sequence_test"]
+    assert table[["present", "common_present"]].iloc[0].tolist() == [1, 2]
+    fused = evaluate_method({"val": paired, "test": paired}, Method("abf"), theta=0.5)
+    for name in ("acc", "ap50", "miou"):  # a fused method's own rule is the common one
+        assert fused.metrics[f"test/common_{name}"] == fused.metrics[f"test/{name}"]

@@ -19,6 +19,7 @@ import pytest
 from mlflow.entities import Metric
 
 from uavfuse.errors import ConfigError, DatasetError
+from uavfuse.evaluation.statistics import StatsConfig
 from uavfuse.metrics import average_precision_from_iou
 from uavfuse.report import build_report, collect_runs, select_runs
 from uavfuse.report.collect import fetch_csvs
@@ -29,6 +30,7 @@ NAMES = (
     "precision", "recall", "specificity", "balanced_accuracy", "gate_median_signal", "gate_max_signal",
     "gate_active", "gate_active_grid", "theta_cls", "share_both", "share_one", "share_neither",
     "max_conflict", "max_conflict_both", "max_conflict_one", "max_conflict_neither", "fps",
+    "common_acc", "common_ap50", "common_miou",
 )  # fmt: skip
 FPS = {"ir": 80.0, "rgb": 78.0, "dbf": 40.0, "dms": 39.0, "naive": 38.0}
 
@@ -96,7 +98,9 @@ def artifacts_of(method: str, seed: int) -> dict[str, pd.DataFrame]:
     for split in ("val", "test"):
         out[f"tables/per_sequence_{split}.csv"] = pd.DataFrame(
             {"sequence": SEQUENCES, "acc": value(method, seed, split, "acc") + OFFSETS,
-             "iou_sum": 10 * (value(method, seed, split, "miou") + OFFSETS), "present": 10}
+             "iou_sum": 10 * (value(method, seed, split, "miou") + OFFSETS), "present": 10,
+             "common_acc": value(method, seed, split, "acc") + OFFSETS,
+             "common_iou_sum": 10 * (value(method, seed, split, "miou") + OFFSETS), "common_present": 12}
         )  # fmt: skip
     if method in ("ir", "rgb", "dbf"):
         subsets = ["ALL", "TC", "FM", "OC", "TC:easy", "TC:hard"]
@@ -233,7 +237,7 @@ def cell(frame: pd.DataFrame, **where) -> pd.Series:
 
 def test_every_table_in_all_three_formats(study):
     for result in (study["result"], study["bare"]):
-        assert len(result.tables) == 11
+        assert len(result.tables) == 12
         for key in result.tables:
             tex = read(result, key, "tex")
             assert all(s in tex for s in (r"\begin{tabular}", r"\toprule", r"\midrule", r"\bottomrule"))
@@ -494,15 +498,20 @@ def test_differences_rows_intervals_and_verdicts(study):
         "q",
         "verdict",
     }
-    fused = diff[diff.comparison == "fused vs better single"]
+    fused = diff[diff.comparison.str.startswith("fused vs better single")]
     # IR is the better single stream on val for every metric (BASE 0.8 against 0.7); DBF and DMS against it
     assert set(fused.arm_b) == {"ir/1.0/vacuous"}
     assert set(fused.arm_a) == {"dbf/1.0/vacuous", "dms/1.0/vacuous"}
     acc = cell(fused, arm_a="dbf/1.0/vacuous", metric="acc")
+    common = cell(fused, arm_a="dbf/1.0/vacuous", metric="common_miou")  # Σ IoU over 12 present frames each
+    assert common["comparison"] == "fused vs better single, common GT"
+    assert common["mean"] == pytest.approx(10 * 0.05 / 12)
     # every (seed, sequence) cell differs by exactly 0.85 − 0.8: a zero-width interval and p = 0
     assert acc["mean"] == pytest.approx(0.05) and acc["ci_lo"] == pytest.approx(0.05)
     assert acc["ci_hi"] == pytest.approx(0.05) and acc["verdict"] == "better"
-    assert acc["q"] == pytest.approx(6 * 2 / 4001)  # m = 6 ≤ Bα/20: p from the bootstrap, 2/(B + 1), Holm × 6
+    assert (
+        acc["q"] == 0.0
+    )  # m = 12 > Bα/20 = 10: p from the normal approximation, 0 for a zero-width interval
     ap = cell(fused, arm_a="dms/1.0/vacuous", metric="ap50")
     by_seed = []
     for seed in (0, 1):
@@ -519,10 +528,22 @@ def test_differences_rows_intervals_and_verdicts(study):
         if r["verdict"] == "equivalent":
             assert -0.01 <= r["ci_lo"] and r["ci_hi"] <= 0.01
     # the λ = 0.5 and objectness runs log no per-sequence numbers: no row for them
-    assert set(diff.comparison) == {"fused vs better single"}
+    assert set(diff.comparison) == {"fused vs better single", "fused vs better single, common GT"}
     md = read(study["result"], "differences", "md")
-    assert "Holm-adjusted over the m = 6" in md and "two-way bootstrap" in md
-    assert "DBF − IR (the better single stream on val), test acc = +0.0500" in study["result"].summary()
+    assert "Holm-adjusted over the m = 12" in md and "two-way bootstrap" in md
+    summary = study["result"].summary()
+    assert "DBF − IR (the better single stream on val), test acc = +0.0500" in summary
+    assert "DBF − IR (the better single stream on val), test acc, common GT = +0.0500" in summary
+
+
+def test_small_family_reads_p_from_the_bootstrap(study):
+    result = build_report(
+        study["uri"], "study", out_dir=study["tmp"] / "out" / "big_b", stats=StatsConfig(replicates=4800),
+        log_to_parent=False,
+    )  # fmt: skip
+    diff = read(result, "differences", "csv")
+    row = cell(diff, arm_a="dbf/1.0/vacuous", metric="acc")
+    assert row["q"] == pytest.approx(12 * 2 / 4801)  # B ≥ 20·m/α: p = 2/(B + 1), Holm × 12
 
 
 def test_per_sequence_numbers_recompute_the_split_values(study):

@@ -6,7 +6,10 @@ the same θ is applied unchanged on test. The result is what an MLflow evaluatio
 sparsification curve, reliability data, θ-sweep curve (val), attribute breakdown and, for single
 streams, the size-stratified σ̂² table and σ̂² samples by outcome.
 
-Per split, ``tables/per_sequence_<split>`` (Acc, Σ IoU and present frames per sequence) and
+``<split>/common_acc``, ``common_ap50``, ``common_miou``: the same metrics on the common ground truth
+(every method scored on either modality's labels, :func:`~uavfuse.evaluation.scoring.common_metrics`).
+Per split, ``tables/per_sequence_<split>`` (Acc, Σ IoU and present frames per sequence, under the
+method's own and the common ground truth) and
 ``tables/candidates_<split>`` (every ranked box: sequence, score, hit at IoU 0.5) are what the statistics
 of comparisons (:mod:`uavfuse.evaluation.statistics`) resample.
 
@@ -37,11 +40,13 @@ from uavfuse.evaluation.analyses import (
 )
 from uavfuse.evaluation.scoring import (
     THETA_GRID,
+    Scored,
     acc_per_sequence,
     belief_calibration,
     calibrate_theta,
     check_acc_variant,
     check_theta,
+    common_metrics,
     score_candidates,
     split_metrics,
 )
@@ -85,21 +90,22 @@ def _reliability_table(out, scored) -> pd.DataFrame:
     )
 
 
-def _per_sequence_table(out, scored, paired: PairedFrames, theta: float, variant: str) -> pd.DataFrame:
-    """Per sequence: ``acc`` (the split's Acc is their mean), ``iou_sum`` (Σ IoU of the emitted boxes
-    over present frames) and ``present`` (present frames; the split's mIoU is Σ iou_sum / Σ present)."""
+def _per_sequence_table(
+    out, truths: Mapping[str, Scored], paired: PairedFrames, theta, variant
+) -> pd.DataFrame:
+    """Per sequence and ground truth (``truths``: column prefix → scored frames): ``<prefix>acc`` (the
+    split's Acc is their mean), ``<prefix>iou_sum`` (Σ IoU of the emitted boxes over present frames) and
+    ``<prefix>present`` (present frames; the split's mIoU is Σ iou_sum / Σ present)."""
     n = len(paired.sequences)
-    present = scored.present
-    emitted_iou = np.where(out.emitted(theta), scored.iou, 0.0)
-    seq = paired.sequence_id[present]
-    return pd.DataFrame(
-        {
-            "sequence": list(paired.sequences),
-            "acc": acc_per_sequence(out, scored, paired, theta, variant),
-            "iou_sum": np.bincount(seq, weights=emitted_iou[present], minlength=n),
-            "present": np.bincount(seq, minlength=n),
-        }
-    )
+    table = {"sequence": list(paired.sequences)}
+    for prefix, scored in truths.items():
+        present = scored.present
+        emitted_iou = np.where(out.emitted(theta), scored.iou, 0.0)
+        seq = paired.sequence_id[present]
+        table[f"{prefix}acc"] = acc_per_sequence(out, scored, paired, theta, variant)
+        table[f"{prefix}iou_sum"] = np.bincount(seq, weights=emitted_iou[present], minlength=n)
+        table[f"{prefix}present"] = np.bincount(seq, minlength=n)
+    return pd.DataFrame(table)
 
 
 def _candidates_table(out, scored, paired: PairedFrames) -> pd.DataFrame:
@@ -152,12 +158,14 @@ def evaluate_method(
     for split, paired in splits.items():
         out, sc = outputs[split], scored[split]
         metrics = split_metrics(out, sc, paired, theta_value, acc_variant)
+        common = score_candidates(out, paired, tuple(paired.streams))
+        metrics.update(common_metrics(out, common, paired, theta_value, acc_variant))
         metrics.update(conflict_taxonomy(paired, method.encoding))
         if stream_seconds is not None and split in stream_seconds:
             metrics["fps"] = _fps(out, fusion_seconds[split], stream_seconds[split])
         result.metrics.update({f"{split}/{k}": v for k, v in metrics.items()})
         result.tables[f"tables/per_sequence_{split}"] = _per_sequence_table(
-            out, sc, paired, theta_value, acc_variant
+            out, {"": sc, "common_": common}, paired, theta_value, acc_variant
         )
         result.tables[f"tables/candidates_{split}"] = _candidates_table(out, sc, paired)
         result.tables[f"curves/sparsification_{split}"] = _sparsification_table(out, sc, theta_value)

@@ -9,6 +9,8 @@ Ground truth (the study's protocol):
   absent, its IoU is 0.
 
 Both rules are one: present iff present in any modality the method reads (``MethodOutput.modalities``).
+The *common* ground truth (:func:`common_metrics`) scores every method, single or fused, on the fused
+rule over all the paired streams, so that fused − single is read on one set of frames and labels.
 Conventions fixed here:
 
 - AP@0.5 / mAP rank every frame's candidate box (the DMS box, gate or not) by the method's score;
@@ -70,11 +72,11 @@ class Scored:
     iou: np.ndarray
 
 
-def score_candidates(out: MethodOutput, paired: PairedFrames) -> Scored:
-    """Presence under the method's protocol, and the IoU of each frame's candidate box against the GT
-    of the modality it came from."""
+def score_candidates(out: MethodOutput, paired: PairedFrames, truth: Sequence[str] | None = None) -> Scored:
+    """Presence in any of the ``truth`` modalities (default: the method's own, its protocol), and the
+    IoU of each frame's candidate box against the GT of the modality it came from."""
     streams = [paired.stream(m) for m in out.modalities]
-    present = np.logical_or.reduce([s.gt_exist for s in streams])
+    present = np.logical_or.reduce([paired.stream(m).gt_exist for m in truth or out.modalities])
     exist = np.stack([s.gt_exist for s in streams], axis=1)
     gt = np.stack([s.gt_box for s in streams], axis=1)
     rows = np.arange(len(out.source))
@@ -191,6 +193,18 @@ def split_metrics(
     metrics["gate_active_grid"] = float(bool((signal >= min(THETA_GRID)).any()))
     metrics["theta_cls"] = float(theta)
     return metrics
+
+
+COMMON_METRICS = ("acc", "ap50", "miou")
+
+
+def common_metrics(
+    out: MethodOutput, common: Scored, paired: PairedFrames, theta: float, variant: str
+) -> dict[str, float]:
+    """``common_acc``, ``common_ap50``, ``common_miou`` of the method scored on the common ground truth
+    (``common``: :func:`score_candidates` with every paired stream as the truth; module docs)."""
+    metrics = split_metrics(out, common, paired, theta, variant)
+    return {f"common_{k}": metrics[k] for k in COMMON_METRICS}
 
 
 def check_theta(theta: str | float) -> float | None:

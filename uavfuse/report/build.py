@@ -197,6 +197,7 @@ def _tables(study: StudyRuns, selection) -> list[tab.Table]:
     setting = f"λ = 1, encoding {selection.encoding or '—'}"
     return [
         tab.detection_table(metrics, variant, setting),
+        tab.common_truth_table(metrics, variant, setting),
         tab.conflict_table(metrics),
         tab.presence_table(metrics),
         tab.theta_table(metrics),

@@ -5,7 +5,9 @@ Table 1 (single streams on their own modality's labels, fused methods on either 
 the test split for ``acc``, ``ap50`` and ``miou``:
 
 - every fused method of the selection against the better single stream, that stream chosen per metric
-  on val (the higher mean over seeds; IR on a tie);
+  on val (the higher mean over seeds; IR on a tie); once as Table 1 scores them, and once with every
+  method on the common ground truth (``common_acc``, ``common_ap50``, ``common_miou``: either modality's
+  labels for single streams too, so both arms are read on one set of frames and labels);
 - each other logged λ of DBF and DBF-doc against λ = 1, at the selection's encoding;
 - each method under another logged encoding against the vacuous one, at its selected λ.
 
@@ -42,6 +44,7 @@ from .collect import StudyRuns, canonical, fetch_csvs
 from .layout import DISPLAY, Block, Column, Table, Text, ordered_methods, unavailable
 
 METRICS = ("acc", "ap50", "miou")
+COMMON = tuple(f"common_{m}" for m in METRICS)  # the same metrics with every method on either modality's GT
 SPLIT = "test"
 CHOICE_SPLIT = "val"
 PER_SEQUENCE_COLUMNS = ["split", "method", "lambda", "encoding", "seed", "sequence", "metric", "value"]
@@ -62,7 +65,7 @@ DIFFERENCE_COLUMNS = [
     "n_seeds",
     "n_sequences",
 ]
-SEQUENCE_COLUMNS = ("sequence", "acc", "iou_sum", "present")
+SEQUENCE_COLUMNS = ("sequence", "acc", "iou_sum", "present")  # and their common_ twins where logged
 CANDIDATE_COLUMNS = ("sequence", "score", "hit")
 RESAMPLING_NOTE = (
     "Acc is resampled as a mean of per-sequence values, mIoU as a ratio of per-sequence sums (IoU over "
@@ -146,9 +149,9 @@ class _ArmBuilder:
             out[row, table["sequence"].astype(str).map(self.index).to_numpy()] = table[column].to_numpy(float)
         return out
 
-    def _frames(self, key: ArmKey, seed: int) -> SeedFrames:
+    def _frames(self, key: ArmKey, seed: int, present_column: str) -> SeedFrames:
         table = self.candidate_tables[self.arms[key][seed]]
-        present = self._matrix(key, (seed,), "present")[0]
+        present = self._matrix(key, (seed,), present_column)[0]
         return SeedFrames(
             table["sequence"].astype(str).map(self.index).to_numpy(int),
             table["score"].to_numpy(float),
@@ -158,19 +161,25 @@ class _ArmBuilder:
 
     def has(self, key: ArmKey, seed: int, metric: str) -> bool:
         run = self.arms.get(key, {}).get(seed)
-        tables = self.candidate_tables if metric == "ap50" else self.sequence_tables
-        return run is not None and run in tables and run in self.sequence_tables
+        if run is None or run not in self.sequence_tables:
+            return False
+        if metric.startswith("common_") and "common_acc" not in self.sequence_tables[run]:
+            return False
+        return run in self.candidate_tables or not metric.endswith("ap50")
 
     def arm(self, key: ArmKey, metric: str, seeds: tuple[int, ...]) -> Arm:
+        """``metric`` (:data:`METRICS`, or its ``common_`` twin on the common ground truth) of ``key``."""
         cache = (key, metric, seeds)
         if cache not in self._built:
-            if metric == "acc":
-                arm = sequence_mean(seeds, self._matrix(key, seeds, "acc"))
-            elif metric == "miou":
-                present = self._matrix(key, seeds, "present")
-                arm = SequenceRatio(seeds, self._matrix(key, seeds, "iou_sum"), present)
+            prefix = "common_" if metric.startswith("common_") else ""
+            name = metric.removeprefix(prefix)
+            if name == "acc":
+                arm = sequence_mean(seeds, self._matrix(key, seeds, f"{prefix}acc"))
+            elif name == "miou":
+                present = self._matrix(key, seeds, f"{prefix}present")
+                arm = SequenceRatio(seeds, self._matrix(key, seeds, f"{prefix}iou_sum"), present)
             else:
-                arm = PooledAP(seeds, tuple(self._frames(key, s) for s in seeds))
+                arm = PooledAP(seeds, tuple(self._frames(key, s, f"{prefix}present") for s in seeds))
             self._built[cache] = arm
         return self._built[cache]
 
@@ -197,13 +206,14 @@ def _planned(study: StudyRuns, selection, arms) -> list[tuple[str, str, ArmKey, 
     metrics = study.metrics[study.metrics["theta_cls"] == theta]
     rows = []
     fused = [m for m in ordered_methods(list(selection.lambdas)) if m not in STREAM_METHODS]
-    for metric in METRICS:
-        lam = selection.lambdas.get("ir", selection.lambdas.get("rgb", one))
-        single = better_single(metrics, enc, lam, metric)
-        if single is None:
-            continue
-        b = ArmKey(single, selection.lambdas[single], enc)
-        rows += [("fused vs better single", metric, ArmKey(m, selection.lambdas[m], enc), b) for m in fused]
+    for family, names in (("fused vs better single", METRICS), ("fused vs better single, common GT", COMMON)):
+        for metric in names:
+            lam = selection.lambdas.get("ir", selection.lambdas.get("rgb", one))
+            single = better_single(metrics, enc, lam, metric)
+            if single is None:
+                continue
+            b = ArmKey(single, selection.lambdas[single], enc)
+            rows += [(family, metric, ArmKey(m, selection.lambdas[m], enc), b) for m in fused]
     lams = sorted({k.lam for k in arms if k.encoding == enc}, key=float)
     for metric in METRICS:
         for method in ordered_methods(list({k.method for k in arms})):
@@ -308,8 +318,9 @@ def _table(rows: pd.DataFrame, planned, family: Family, config: StatsConfig) -> 
         key="differences",
         title="Paired differences a − b with intervals and corrected verdicts",
         caption=(
-            f"Test split; arms method λ/encoding, each scored under its own rule as in Table 1; the better "
-            f"single stream chosen per metric on val. {scheme(config, family)} {RESAMPLING_NOTE}"
+            "Test split; arms method λ/encoding, each scored under its own rule as in Table 1, or, in the "
+            "rows marked common GT, every arm on the common ground truth (either modality's labels); the "
+            f"better single stream chosen per metric on val. {scheme(config, family)} {RESAMPLING_NOTE}"
         ),
         tidy=rows,
         columns=(
@@ -325,19 +336,19 @@ def _table(rows: pd.DataFrame, planned, family: Family, config: StatsConfig) -> 
 
 
 def summary_lines(diff: Differences, method: str = "dbf") -> list[str]:
-    """The headline: ``method`` against the better single stream on each metric, one sentence each."""
+    """The headline: ``method`` against the better single stream on each metric (Table 1's rules, then the
+    common ground truth), one sentence each."""
     rows = diff.rows[
-        (diff.rows.comparison == "fused vs better single") & diff.rows.arm_a.str.startswith(f"{method}/")
+        diff.rows.comparison.str.startswith("fused vs better single")
+        & diff.rows.arm_a.str.startswith(f"{method}/")
     ]
     lines = []
     for r in rows.to_dict("records"):
         single = DISPLAY.get(r["arm_b"].split("/")[0], r["arm_b"])
+        metric = r["metric"].removeprefix("common_")
+        truth = ", common GT" if metric != r["metric"] else ""
+        name = DISPLAY.get(method, method)
         lines.append(
-            describe(
-                f"{DISPLAY.get(method, method)} − {single} (the better single stream on val), "
-                f"test {r['metric']}",
-                r,
-                4,
-            )
+            describe(f"{name} − {single} (the better single stream on val), test {metric}{truth}", r, 4)
         )
     return lines

@@ -200,6 +200,34 @@ def detection_table(
     )
 
 
+COMMON_METRICS = (
+    Metric("common_ap50", "AP@0.5 ↑", r"AP@0.5 $\uparrow$", True),
+    Metric("common_miou", "mIoU ↑", r"mIoU $\uparrow$", True),
+    Metric("common_acc", "Acc ↑", r"Acc $\uparrow$", True),
+)
+COMMON_CAPTION = (
+    "Every method, single or fused, scored on the common ground truth: the target is present iff present "
+    "in either modality, and a box is scored against the GT of the modality it came from (IoU 0 where that "
+    "modality marks the target absent), so fused − single is read on one set of frames and labels."
+)
+
+
+def common_truth_table(
+    metrics: pd.DataFrame, acc_variant: str, setting: str = "λ = 1, encoding vacuous"
+) -> Table:
+    """Table 1's AP@0.5, mIoU and Acc with every method on the common ground truth (val, test)."""
+    return _split_method_table(
+        metrics,
+        key="common_ground_truth",
+        title="Detection on the common ground truth (either modality's labels for every method)",
+        caption=f"{COMMON_CAPTION} {setting}; mean ± std over seeds. {acc_caption(acc_variant)} Bold = best "
+        "per split.",
+        specs=COMMON_METRICS,
+        dagger={"dms": {"common_ap50"}},
+        notes=("† DMS ranks by −σ̂²: its AP is not rank-comparable and is not ranked.",),
+    )
+
+
 def encoding_table(metrics: pd.DataFrame, acc_variant: str) -> Table:
     """Every method under every logged opinion encoding, with Table 1's metrics (λ = 1)."""
     key, title = "encoding_comparison", "Opinion encodings (vacuous vs objectness)"
