@@ -126,6 +126,7 @@ def per_sequence(acc: dict) -> pd.DataFrame:
                             "lambda": 1.0,
                             "sequence": SEQUENCES,
                             "acc": row,
+                            "common_acc": row,
                             "seed": seed,
                             "corruption": corruption,
                             "modality": modality,

@@ -5,8 +5,10 @@ Each family is adjusted on its own:
 
 - ``dbf vs abf``: DBF and DBF-doc against ABF per condition, encoding and λ (the clean frames, severity 0,
   counted once as condition ``clean``);
-- ``fused vs better single``: ABF (λ = 1) against the better single stream per condition and encoding, the
-  stream chosen once per encoding on the clean val split (the higher mean Acc over seeds; IR on a tie);
+- ``fused vs better single``: ABF (λ = 1) against the better single stream per condition and encoding, both
+  on the common ground truth (``common_acc``: either modality's labels, one set of frames and labels for
+  both arms), the stream chosen once per encoding on the clean val split (the higher mean common-truth Acc
+  over seeds; IR on a tie);
 - ``sanity``: each stream under its own modality's reference corruption (infrared crossover, visible low
   light) at severity 4 against the clean frames.
 
@@ -57,10 +59,10 @@ def label(method: str, lam: float, encoding: str) -> str:
 
 
 class _Arms:
-    """Per-sequence Acc matrices [seeds × sequences] per (condition, setting), one sequence order."""
+    """Per-sequence ``metric`` matrices [seeds × sequences] per (condition, setting), one sequence order."""
 
-    def __init__(self, per_sequence: pd.DataFrame) -> None:
-        acc = per_sequence[per_sequence.metric == "acc"]
+    def __init__(self, per_sequence: pd.DataFrame, metric: str = "acc") -> None:
+        acc = per_sequence[per_sequence.metric == metric]
         self.seeds = tuple(sorted(int(s) for s in acc.seed.unique()))
         self.sequences = sorted(acc.sequence.astype(str).unique())
         wide = acc.pivot_table(
@@ -112,11 +114,11 @@ def _rows(planned: Sequence[tuple], contrasts, config: StatsConfig) -> tuple[pd.
                 "modality": "—" if cond[2] == 0 else cond[1],
                 "severity": int(cond[2]),
                 "split": "test",
-                "metric": "acc",
+                "metric": metric,
                 "arm_a": a,
                 "arm_b": b,
             }
-            for name, comparison, cond, a, b in planned
+            for name, comparison, cond, a, b, metric in planned
         ],
         columns=COLUMNS[: COLUMNS.index("mean")],
     )
@@ -127,14 +129,14 @@ def differences(
     per_sequence: pd.DataFrame, choice: pd.DataFrame, encodings: Sequence[str], lambdas, config: StatsConfig
 ) -> tuple[pd.DataFrame, dict[str, Family]]:
     """Every family's rows (module docs) and each family's facts (its m and p source), by family name."""
-    arms = _Arms(per_sequence)
+    arms, common = _Arms(per_sequence), _Arms(per_sequence, "common_acc")
     conds = _conditions(per_sequence)
     plans: dict[str, tuple[list, list]] = {name: ([], []) for name in FAMILIES}
 
-    def add(family: str, comparison: str, cond: tuple, a_key: tuple, b_key: tuple, b_cond=None) -> None:
-        a, b = arms.get(cond, a_key), arms.get(b_cond or cond, b_key)
+    def add(family, comparison, cond, a_key, b_key, b_cond=None, source=arms, metric="acc") -> None:
+        a, b = source.get(cond, a_key), source.get(b_cond or cond, b_key)
         if a is not None and b is not None:
-            plans[family][0].append((family, comparison, cond, label(*a_key), label(*b_key)))
+            plans[family][0].append((family, comparison, cond, label(*a_key), label(*b_key), metric))
             plans[family][1].append([(1.0, a), (-1.0, b)])
 
     for cond in conds:
@@ -156,6 +158,8 @@ def differences(
                     cond,
                     (BASELINE, FUSED_LAMBDA, encoding),
                     (single, 1.0, encoding),
+                    source=common,
+                    metric="common_acc",
                 )
     clean = next((c for c in conds if c[2] == 0), None)
     for modality, (corruption, method) in SANITY.items():
@@ -174,9 +178,12 @@ def differences(
 
 
 def sequence_frame(parts: Sequence[pd.DataFrame]) -> pd.DataFrame:
-    """The tidy per-sequence rows (:data:`SEQUENCE_COLUMNS`) from the evaluation's per-sequence frames."""
+    """The tidy per-sequence rows (:data:`SEQUENCE_COLUMNS`; metrics ``acc`` and ``common_acc``) from the
+    evaluation's per-sequence frames."""
     if not parts:
         return pd.DataFrame(columns=SEQUENCE_COLUMNS)
-    acc = pd.concat(parts, ignore_index=True).rename(columns={"acc": "value"}).assign(metric="acc")
-    acc["lambda"] = acc["lambda"].astype(float)
-    return acc[SEQUENCE_COLUMNS]
+    wide = pd.concat(parts, ignore_index=True)
+    keys = [c for c in SEQUENCE_COLUMNS if c not in ("metric", "value")]
+    tidy = wide.melt(id_vars=keys, value_vars=["acc", "common_acc"], var_name="metric", value_name="value")
+    tidy["lambda"] = tidy["lambda"].astype(float)
+    return tidy[SEQUENCE_COLUMNS]

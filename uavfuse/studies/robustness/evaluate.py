@@ -5,7 +5,9 @@ A *setting* is one :class:`~uavfuse.fusion.methods.Method` (method, λ, encoding
 calibrated once per seed on the clean val split (the main job's rule,
 :func:`uavfuse.evaluation.scoring.calibrate_theta`) and applied unchanged under every corruption.
 Per condition and setting (:func:`condition_rows`) the metrics are those of the evaluation
-(:func:`uavfuse.evaluation.scoring.split_metrics`: ``acc``, ``ap50``, ``miou``, ``ece``, and u as a
+(:func:`uavfuse.evaluation.scoring.split_metrics`: ``acc``, ``ap50``, ``miou``, ``ece``; ``common_acc``, Acc
+on the common ground truth of both streams' labels (:func:`~uavfuse.evaluation.scoring.common_metrics`),
+the same set of frames and labels for every method; and u as a
 failure signal: ``auroc_cls``, the AUROC of u for a wrong presence decision, ``auroc_fail_u`` for a
 reported box with IoU < 0.5) plus
 
@@ -26,6 +28,7 @@ import pandas as pd
 from uavfuse.evaluation.scoring import (
     FAILURE_IOU,
     acc_per_sequence,
+    common_metrics,
     method_output,
     score_candidates,
     split_metrics,
@@ -38,6 +41,7 @@ METRICS = (
     "acc",
     "ap50",
     "miou",
+    "common_acc",
     "ece",
     "auroc_cls",
     "auroc_fail_u",
@@ -73,9 +77,9 @@ def condition_rows(
     conflicts: Mapping[str, np.ndarray],
 ) -> tuple[list[dict[str, object]], pd.DataFrame]:
     """One row per (setting, metric of :data:`METRICS`): ``method, encoding, lambda, metric, value``; and
-    each setting's Acc per sequence (``method, encoding, lambda, sequence, acc``; the row's ``acc`` is
-    their mean). ``conflicts[encoding]`` is :func:`stream_conflict` of ``paired`` under each setting's
-    encoding."""
+    each setting's Acc per sequence (``method, encoding, lambda, sequence, acc, common_acc``; the rows'
+    ``acc`` and ``common_acc`` are their means). ``conflicts[encoding]`` is :func:`stream_conflict` of
+    ``paired`` under each setting's encoding."""
     both = both_detect(paired)
     pair_metrics = {
         encoding: {
@@ -88,10 +92,15 @@ def condition_rows(
     for setting, theta in thetas.items():
         out = method_output(paired, setting, gates)
         scored = score_candidates(out, paired)
+        common = score_candidates(out, paired, FUSION_ORDER)
         metrics = split_metrics(out, scored, paired, theta, acc_variant)
+        metrics.update(common_metrics(out, common, paired, theta, acc_variant))
         metrics.update(pair_metrics[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
         head = {"method": setting.name, "encoding": setting.encoding, "lambda": setting.lam}
         rows += [{**head, "metric": name, "value": float(metrics[name])} for name in METRICS]
-        acc = acc_per_sequence(out, scored, paired, theta, acc_variant)
-        sequences.append(pd.DataFrame({**head, "sequence": list(paired.sequences), "acc": acc}))
+        per_sequence = {
+            "acc": acc_per_sequence(out, scored, paired, theta, acc_variant),
+            "common_acc": acc_per_sequence(out, common, paired, theta, acc_variant),
+        }
+        sequences.append(pd.DataFrame({**head, "sequence": list(paired.sequences), **per_sequence}))
     return rows, pd.concat(sequences, ignore_index=True)

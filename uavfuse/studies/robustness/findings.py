@@ -119,13 +119,16 @@ def signal_section(paired: pd.DataFrame) -> list[str]:
 
 
 def fusion_section(diff: pd.DataFrame, family: Family | None, stats: StatsConfig) -> list[str]:
-    """ABF against the better single stream (chosen on clean val): verdict counts per encoding and the
-    conditions where ABF is worse or better."""
+    """ABF against the better single stream (chosen on clean val), both on the common ground truth: verdict
+    counts per encoding and the conditions where ABF is worse or better."""
     rows = diff[diff.family == "fused vs better single"]
     if family is None or rows.empty:
         return []
     lines = [
-        "## Fusion against the better single stream (test Acc)",
+        "## Fusion against the better single stream (test Acc, common ground truth)",
+        "",
+        "Both arms on the common ground truth: the target present iff present in either modality, a box "
+        "scored against its own modality's labels.",
         "",
         scheme(stats, family, "conditions × encodings"),
         "",

@@ -23,7 +23,7 @@ from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import acc_per_sequence, calibrated_thetas, method_output, score_candidates
 from uavfuse.evaluation.statistics import stats_config
 from uavfuse.evidential import ENCODINGS
-from uavfuse.fusion.methods import METHODS, Method, stream_conflict
+from uavfuse.fusion.methods import FUSION_ORDER, METHODS, Method, stream_conflict
 from uavfuse.names import EVAL_SPLITS, STREAM_METHODS
 from uavfuse.report.render import write_table
 from uavfuse.studies.base import FolderStudy
@@ -78,13 +78,13 @@ def _tag(rows: list[dict], **head) -> list[dict]:
 
 
 def _clean_val_acc(val, thetas, gates, variant, seed: int) -> list[dict]:
-    """Clean val Acc of the single streams at their θ (``seed, method, encoding, value``): the choice of
-    the better single stream."""
+    """Clean val Acc of the single streams at their θ on the common ground truth (``seed, method,
+    encoding, value``): the choice of the better single stream."""
     rows = []
     for setting, theta in thetas.items():
         if setting.name in STREAM_METHODS:
             out = method_output(val, setting, gates)
-            acc = acc_per_sequence(out, score_candidates(out, val), val, theta, variant)
+            acc = acc_per_sequence(out, score_candidates(out, val, FUSION_ORDER), val, theta, variant)
             rows.append(
                 {"seed": seed, "method": setting.name, "encoding": setting.encoding, "value": np.nanmean(acc)}
             )
