@@ -78,21 +78,17 @@ def test_thresholds_are_the_95th_percentiles_of_the_successful_frames():
         calibrate_thresholds([0.5], [0.2], [], [0.3])
 
 
-def test_the_sensitivity_grid_moves_one_threshold_at_a_time():
-    grid = sensitivity_grid(Thresholds(0.3, 0.05, 0.4, 0.8))
-    assert grid[0] == ("all", 0.0, Thresholds(0.3, 0.05, 0.4, 0.8))
-    moved = {(name, round(offset, 3)): t for name, offset, t in grid[1:]}
+def test_the_sensitivity_grid_moves_one_threshold_at_a_time_by_a_quarter_of_itself():
+    grid = sensitivity_grid(Thresholds(0.3, 0.004, 0.4, math.inf))
+    assert grid[0] == ("all", 0.0, Thresholds(0.3, 0.004, 0.4, math.inf))
+    moved = {(name, offset): t for name, offset, t in grid[1:]}
     assert set(moved) == {
-        ("cls_det", -0.1),
-        ("cls_det", 0.1),
-        ("loc_det", 0.1),  # 0.05 − 0.1 ≤ 0 is left out
-        ("cls_trk", -0.1),
-        ("cls_trk", 0.1),
-        ("loc_trk", -0.1),
-        ("loc_trk", 0.1),
-    }
-    changed = moved[("cls_trk", 0.1)]
-    assert (changed.cls_det, changed.loc_det, changed.loc_trk) == (0.3, 0.05, 0.8)
-    assert changed.cls_trk == pytest.approx(0.5)
+        (n, o) for n in ("cls_det", "loc_det", "cls_trk") for o in (-0.25, 0.25)
+    }  # inf stays
+    small = moved[("loc_det", -0.25)]
+    assert small.loc_det == pytest.approx(0.003) and (small.cls_det, small.cls_trk) == (0.3, 0.4)
+    assert moved[("cls_trk", 0.25)].cls_trk == pytest.approx(0.5)
+    with pytest.raises(ConfigError, match="sensitivity step"):
+        sensitivity_grid(Thresholds(0.3, 0.1, 0.4, 0.8), 1.0)
     with pytest.raises(ConfigError, match="must be > 0"):
         Thresholds(0.0, 0.1, 0.1, 0.1)

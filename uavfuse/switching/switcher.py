@@ -18,8 +18,9 @@ tracking:
 
 Calibration (:func:`calibrate_thresholds`, one pass on val): each threshold is the 95th percentile of
 u_fused and of σ̂²_best over the frames where tracking was successfully initiated (for the detection pair)
-or maintained (for the tracking pair). :func:`sensitivity_grid` moves one threshold at a time by ±0.1
-(absolute, in the signal's own units; kept > 0) around the calibrated values.
+or maintained (for the tracking pair). :func:`sensitivity_grid` moves one threshold at a time by ±25 %
+of its own calibrated value (relative, so a threshold far below 0.1, as θ_loc often is, moves by as
+much in proportion as one near 1).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from uavfuse.errors import ConfigError
 
 DETECT, TRACK = "DETECT", "TRACK"
 PERCENTILE = 95.0
-SENSITIVITY = 0.1
+SENSITIVITY = 0.25  # the relative step of the sensitivity grid
 
 
 class Signal(NamedTuple):
@@ -127,11 +128,14 @@ def calibrate_thresholds(
 def sensitivity_grid(
     thresholds: Thresholds, delta: float = SENSITIVITY
 ) -> list[tuple[str, float, Thresholds]]:
-    """``(threshold name, offset, thresholds)`` for the calibrated values (offset 0, name ``"all"``) and for
-    each threshold moved by −``delta`` and +``delta`` alone (offsets that would make it ≤ 0 are left out)."""
+    """``(threshold name, relative offset, thresholds)`` for the calibrated values (offset 0, name
+    ``"all"``) and for each finite threshold alone multiplied by 1 − ``delta`` and 1 + ``delta``
+    (0 < ``delta`` < 1)."""
+    if not 0.0 < delta < 1.0:
+        raise ConfigError(f"the sensitivity step must be in (0, 1), got {delta!r}")
     grid = [("all", 0.0, thresholds)]
     for name, value in dataclasses.asdict(thresholds).items():
-        for offset in (-delta, delta):
-            if value + offset > 0:
-                grid.append((name, offset, dataclasses.replace(thresholds, **{name: value + offset})))
+        if math.isfinite(value):
+            for offset in (-delta, delta):
+                grid.append((name, offset, dataclasses.replace(thresholds, **{name: value * (1 + offset)})))
     return grid

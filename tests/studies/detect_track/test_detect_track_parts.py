@@ -8,10 +8,17 @@ import pytest
 
 from uavfuse.evaluation.scoring import Scored
 from uavfuse.evaluation.statistics import StatsConfig
-from uavfuse.fusion.methods import MethodOutput
+from uavfuse.fusion.methods import Method, MethodOutput
 from uavfuse.records.paired import PairedFrames, StreamFrames
 from uavfuse.studies.detect_track.differences import COLUMNS, SEQUENCE_COLUMNS, differences, sequence_rows
-from uavfuse.studies.detect_track.evaluate import RunFrames, calibrated_thresholds, permissive, run_metrics
+from uavfuse.studies.detect_track.evaluate import (
+    REPORTED,
+    RunFrames,
+    calibrated_thresholds,
+    detect_gated,
+    permissive,
+    run_metrics,
+)
 from uavfuse.studies.detect_track.report import conclusion, detect_track_table, findings, tidy_rows
 from uavfuse.switching.switcher import Thresholds
 
@@ -122,13 +129,16 @@ def test_tidy_rows_and_table():
 STATS = StatsConfig(replicates=1000)
 
 
-def _per_sequence(verify_gain: float, peak_gain: float) -> pd.DataFrame:
-    """3 seeds × 20 sequences per data set; the gains apply on reappearance only, every cell alike."""
+def _per_sequence(verify_gain: float, peak_gain: float, gates_gain: float | None = None) -> pd.DataFrame:
+    """3 seeds × 20 sequences per data set; the gains apply on reappearance only, every cell alike;
+    ``gates_gain``: the detect_gates arms' gain (None: no such arms)."""
     rng = np.random.default_rng(0)
     rows = []
     for data in ("default", "reappearance"):
         base = rng.uniform(0.4, 0.8, (3, 20))
         gains = {"detect": 0.0, "detect_track_peak": peak_gain, "detect_track_verify": verify_gain}
+        if gates_gain is not None:
+            gains |= {"detect_gates_peak": gates_gain, "detect_gates_verify": gates_gain}
         for config, gain in gains.items():
             shift = gain if data == "reappearance" else 0.0
             for seed in range(3):
@@ -152,6 +162,27 @@ def test_contrasts_and_findings_from_per_sequence_acc():
     assert "- DBF, detect_track_verify: gain over detect on reappearance − on default = +0.05" in text
     assert "Both explanations have support" in text
     assert "Holm-adjusted over the m = 2" in text
+
+
+def test_tracking_and_gating_effects_are_separate_contrasts():
+    table, families = differences(_per_sequence(0.05, 0.0, gates_gain=0.03), ["dbf"], STATS)
+    rows = table[table.data == "reappearance"].set_index("comparison")
+    tracking = rows.loc["detect_track_verify − detect_gates_verify", "mean"]
+    gating = rows.loc["detect_gates_verify − detect", "mean"]
+    assert tracking == pytest.approx(0.02, abs=2e-3) and gating == pytest.approx(0.03, abs=2e-3)
+    assert tracking + gating == pytest.approx(rows.loc["detect_track_verify − detect", "mean"])
+    assert families["tracking effect"].m == 4 and families["gating effect"].m == 4
+    text = findings(table, families, STATS, {})
+    assert "## Tracking itself" in text and "## The gates alone" in text
+
+
+def test_detect_gated_reports_only_frames_within_both_detect_branch_thresholds():
+    paired = _paired(3, np.array([0, 0, 0]))  # every frame: u 0.1, σ̂² 0.1, b(uav) 0.9
+    loose = detect_gated(paired, Method("ir"), Thresholds(0.5, 0.2, 0.5, 0.2))
+    tight_loc = detect_gated(paired, Method("ir"), Thresholds(0.5, 0.05, 0.5, 0.2))
+    tight_cls = detect_gated(paired, Method("ir"), Thresholds(0.1, 0.2, 0.5, 0.2))  # u < 0.1 fails
+    assert loose.emitted(REPORTED).all() and not tight_loc.emitted(REPORTED).any()
+    assert not tight_cls.emitted(REPORTED).any()
 
 
 def _verdicts(*verdicts: str) -> pd.DataFrame:

@@ -4,6 +4,9 @@
 Families (each the comparisons one findings section states, adjusted on its own):
 
 - ``detect-track vs detect``: per data set and method, each tracking configuration − ``detect``;
+- ``tracking effect``: each tracking configuration − detection under its DETECT-branch thresholds
+  (``detect_gates_<peak|verify>``, tracking off), and ``gating effect``: those gates − ``detect``; the two
+  add up to the first;
 - ``verify vs peak`` (explanation 1): per data set and method, ``detect_track_verify − detect_track_peak``;
 - ``reappearance vs default`` (explanation 2): per method and tracking configuration, its gain over
   ``detect`` on ``reappearance`` − its gain on ``default``. The two data sets hold different sequences:
@@ -44,7 +47,14 @@ COLUMNS = [
 ]
 DETECT = "detect"
 TRACKING = ("detect_track_peak", "detect_track_verify")
-FAMILIES = ("detect-track vs detect", "verify vs peak", "reappearance vs default")
+GATES = {"detect_track_peak": "detect_gates_peak", "detect_track_verify": "detect_gates_verify"}
+FAMILIES = (
+    "detect-track vs detect",
+    "tracking effect",
+    "gating effect",
+    "verify vs peak",
+    "reappearance vs default",
+)
 
 
 def arm_label(data: str, configuration: str, method: str) -> str:
@@ -95,6 +105,27 @@ def differences(
                     arm_label(data, configuration, method),
                     arm_label(data, DETECT, method),
                     [(1.0, arms.get(data, configuration, method)), (-1.0, detect)],
+                )
+                gates = GATES[configuration]
+                add(
+                    "tracking effect",
+                    f"{configuration} − {gates}",
+                    data,
+                    method,
+                    configuration,
+                    arm_label(data, configuration, method),
+                    arm_label(data, gates, method),
+                    [(1.0, arms.get(data, configuration, method)), (-1.0, arms.get(data, gates, method))],
+                )
+                add(
+                    "gating effect",
+                    f"{gates} − detect",
+                    data,
+                    method,
+                    gates,
+                    arm_label(data, gates, method),
+                    arm_label(data, DETECT, method),
+                    [(1.0, arms.get(data, gates, method)), (-1.0, detect)],
                 )
             add(
                 "verify vs peak",

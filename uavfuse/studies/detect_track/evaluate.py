@@ -21,6 +21,7 @@ permissive value.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -31,7 +32,7 @@ import torch
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import Scored, acc_per_sequence, score_candidates, split_metrics
-from uavfuse.fusion.methods import Method, MethodOutput, StreamOutputs, method_modalities
+from uavfuse.fusion.methods import Method, MethodOutput, StreamOutputs, apply_method, method_modalities
 from uavfuse.records.paired import PairedFrames
 from uavfuse.switching.loop import DetectTrack, frame_outputs, outcomes_output
 from uavfuse.switching.switcher import PERCENTILE, Thresholds
@@ -128,17 +129,30 @@ def run_acc_per_sequence(frames: RunFrames, paired: PairedFrames, variant: str) 
     return acc_per_sequence(frames.output, frames.scored, paired, REPORTED, variant)
 
 
+def detect_gated(paired: PairedFrames, method: Method, thresholds: Thresholds) -> MethodOutput:
+    """Detection only under detect-track's DETECT-branch gates (tracking off): a frame reports its DMS
+    box iff the box exists, b(uav) > b(bg), the gate signal < θ_cls_det and σ̂²_best < θ_loc_det; as a
+    :class:`MethodOutput` whose ``emitted(REPORTED)`` is that set."""
+    out = apply_method(method, paired)
+    passes = out.emitted(thresholds.cls_det) & (out.sigma2 < thresholds.loc_det)
+    return dataclasses.replace(out, gate_signal=np.where(passes, 0.0, 1.0))
+
+
 def permissive(theta_cls: float) -> Thresholds:
     """The calibration pass's thresholds: detection at ``theta_cls`` with any σ̂², tracking at any u, σ̂²."""
     return Thresholds(cls_det=theta_cls, loc_det=math.inf, cls_trk=1.0 + 1e-9, loc_trk=math.inf)
 
 
+def calibration_frames(frames: RunFrames) -> tuple[np.ndarray, np.ndarray]:
+    """bool [N] each: the frames that started tracking on the target and those that kept it (module docs)."""
+    success = frames.scored.iou >= SUCCESS_IOU
+    return ~frames.track & frames.output.emitted(REPORTED) & success, frames.track & success
+
+
 def calibrated_thresholds(frames: RunFrames, start: Thresholds) -> Thresholds:
     """The thresholds from a calibration pass run at ``start`` (module docs)."""
     out = frames.output
-    success = frames.scored.iou >= SUCCESS_IOU
-    started = ~frames.track & out.emitted(REPORTED) & success
-    maintained = frames.track & success
+    started, maintained = calibration_frames(frames)
 
     def p95(values: np.ndarray, mask: np.ndarray, fallback: float) -> float:
         chosen = values[mask & np.isfinite(values)]

@@ -173,6 +173,20 @@ def findings(
         lambda r: f"{r['data']}, {_name(r['method'])}: {r['configuration']} − detect",
     )
     parts += _section(
+        "Tracking itself: detect-track − detection under the same DETECT-branch gates",
+        of["tracking effect"],
+        families.get("tracking effect"),
+        stats,
+        lambda r: f"{r['data']}, {_name(r['method'])}: {r['comparison']}",
+    )
+    parts += _section(
+        "The gates alone: detection under detect-track's DETECT-branch thresholds − detection",
+        of["gating effect"],
+        families.get("gating effect"),
+        stats,
+        lambda r: f"{r['data']}, {_name(r['method'])}: {r['comparison']}",
+    )
+    parts += _section(
         "Explanation 1: a peak-picked score cannot see drift",
         of["verify vs peak"],
         families.get("verify vs peak"),

@@ -7,14 +7,17 @@ Steps, per seed (and per seed and data set for 3.; ``detect_track.workers`` proc
 2. per stream: the ``reappearance`` data's records (the main job's detector on the synthetic preset with
    long occlusions, generated once under ``paths.data``) and the four tracker stages
    (:mod:`uavfuse.studies.detect_track.trackers`), all content-addressed artifacts;
-3. per data set: ``detect`` = the evaluation's decisions at the method's θ_cls (calibrated on the default
-   val split, as the main job does); per tracking configuration (``detect_track_peak``: the tracker's
-   opinion at the score map's peak, the study's; ``detect_track_verify``: the verification head's) the
-   switching thresholds calibrated on val
-   (:func:`uavfuse.studies.detect_track.evaluate.calibrated_thresholds`) and the test split scored
-   (:mod:`uavfuse.studies.detect_track.evaluate`);
-4. seed 0, default data, DBF, ``detect_track_peak`` (the study's): the ±0.1 sensitivity of val Acc
-   around each calibrated threshold.
+3. per data set, everything calibrated on that data set's own val split: ``detect`` = the evaluation's
+   decisions at the method's θ_cls (calibrated as the main job does); per tracking configuration
+   (``detect_track_peak``: the tracker's opinion at the score map's peak, the study's;
+   ``detect_track_verify``: the verification head's) the switching thresholds
+   (:func:`uavfuse.studies.detect_track.evaluate.calibrated_thresholds`, with the number of started and
+   kept frames they come from in ``thresholds.csv``), the test split scored
+   (:mod:`uavfuse.studies.detect_track.evaluate`), and ``detect_gates_<peak|verify>``: detection only
+   under that configuration's DETECT-branch thresholds (tracking off), so tracking and gating are
+   separate contrasts;
+4. seed 0, default data, DBF, ``detect_track_peak`` (the study's): the sensitivity of val Acc to each
+   calibrated threshold moved by ±25 % of itself.
 
 The report (:mod:`uavfuse.studies.detect_track.report`) goes to ``detect_track.out`` through a temporary
 folder and is logged as a ``kind=detect_track`` MLflow run under the study's parent. Methods are fused at λ =
@@ -40,7 +43,14 @@ from uavfuse.detector.device import resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.evaluation.scoring import acc_per_sequence, calibrated_thetas, score_candidates, split_metrics
 from uavfuse.evaluation.statistics import stats_config
-from uavfuse.fusion.methods import BELIEF_FUSION, FUSION_ORDER, STREAM_METHODS, Method, apply_method
+from uavfuse.fusion.methods import (
+    BELIEF_FUSION,
+    FUSION_ORDER,
+    STREAM_METHODS,
+    Method,
+    MethodOutput,
+    apply_method,
+)
 from uavfuse.names import EVAL_SPLITS
 from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
@@ -50,9 +60,12 @@ from uavfuse.studies.base import FolderStudy
 from uavfuse.studies.detect_track import report
 from uavfuse.studies.detect_track.differences import SEQUENCE_COLUMNS, differences, sequence_rows
 from uavfuse.studies.detect_track.evaluate import (
+    REPORTED,
     SUCCESS_IOU,
     Run,
     calibrated_thresholds,
+    calibration_frames,
+    detect_gated,
     permissive,
     run_acc_per_sequence,
     run_metrics,
@@ -75,6 +88,7 @@ from uavfuse.workflow.training import parse_settings
 CONFIG_STAGE = {f"detect_track_{v}": stage for v, stage in VERIFICATION_STAGE.items()}
 TRACKING = tuple(CONFIG_STAGE)
 SENSITIVITY_CONFIGURATION = "detect_track_peak"  # the study's own
+GATED = {"detect_track_peak": "detect_gates_peak", "detect_track_verify": "detect_gates_verify"}
 
 
 def _main_job(cfg: DictConfig, seed: int) -> tuple[dict[str, Artifact], dict[str, dict[str, Artifact]]]:
@@ -108,23 +122,26 @@ def _paired(records: dict[str, dict[str, Artifact]]) -> dict[str, PairedFrames]:
     return {s: pair_records({m: read_records(a.path) for m, a in records[s].items()}) for s in EVAL_SPLITS}
 
 
-def _detect_rows(
-    paired: dict[str, PairedFrames], thetas: dict[Method, float], variant: str
-) -> tuple[list[dict], dict[str, np.ndarray]]:
-    """Test metric rows of detection only, and each method's test Acc per sequence."""
-    rows, per_sequence = [], {}
-    test = paired["test"]
-    for method, theta in thetas.items():
-        out = apply_method(method, test)
-        scored = score_candidates(out, test)
-        metrics = split_metrics(out, scored, test, theta, variant)
-        values = {"acc": metrics["acc"], "miou": metrics["miou"], "track_share": 0.0, "switches_per_100": 0.0}
-        rows += [
-            {"configuration": "detect", "method": method.name, "metric": k, "value": v}
-            for k, v in values.items()
-        ]
-        per_sequence[method.name] = acc_per_sequence(out, scored, test, theta, variant)
-    return rows, per_sequence
+def _detection_rows(
+    test: PairedFrames,
+    configuration: str,
+    out: MethodOutput,
+    theta: float,
+    variant: str,
+    seed: int,
+    data: str,
+) -> tuple[list[dict], list[dict]]:
+    """A detection-only configuration's test metric rows (no tracking: TRACK share and switches 0) and its
+    per-sequence Acc rows."""
+    scored = score_candidates(out, test)
+    metrics = split_metrics(out, scored, test, theta, variant)
+    values = {"acc": metrics["acc"], "miou": metrics["miou"], "track_share": 0.0, "switches_per_100": 0.0}
+    rows = [
+        {"configuration": configuration, "method": out.method, "metric": k, "value": v}
+        for k, v in values.items()
+    ]
+    acc = acc_per_sequence(out, scored, test, theta, variant)
+    return rows, sequence_rows(acc, test.sequences, seed, data, configuration, out.method)
 
 
 def _samples(frames) -> dict[str, np.ndarray]:
@@ -150,12 +167,11 @@ def _evaluation_task(
     weights, main_records = _main_job(cfg, seed)
     methods = [Method(name) for name in dt.methods]  # λ = 1, vacuous: the study's setting
     tracking = [c for c in dt.configurations if c in TRACKING]
-    default = _paired(main_records)
     if data == "default":
-        paired = default
+        paired = _paired(main_records)
     else:
         paired = _paired({s: {m: streams[m]["records"][s] for m in FUSION_ORDER} for s in EVAL_SPLITS})
-    thetas = calibrated_thetas(default["val"], methods, {}, variant)  # the main job's, on default val
+    thetas = calibrated_thetas(paired["val"], methods, {}, variant)  # on the val split of the data tested
     nets = {
         c: {m: load_tracker(streams[m]["trackers"][CONFIG_STAGE[c]], weights[m]) for m in FUSION_ORDER}
         for c in tracking
@@ -165,19 +181,25 @@ def _evaluation_task(
     device = resolve_device(cfg.trainer.accelerator)
     rows, sequences = [], []
     if "detect" in dt.configurations:
-        rows, detect_acc = _detect_rows(paired, thetas, variant)
-        for name, acc in detect_acc.items():
-            sequences += sequence_rows(acc, paired["test"].sequences, seed, data, "detect", name)
+        for method, theta in thetas.items():
+            out = apply_method(method, paired["test"])
+            got = _detection_rows(paired["test"], "detect", out, theta, variant, seed, data)
+            rows, sequences = rows + got[0], sequences + got[1]
     start = [Run(m, c, permissive(thetas[m])) for m in methods for c in tracking]
     calibration = run_split(datasets["val"], paired["val"], start, nets, device=device)
     runs, thresholds, samples = [], [], {}
     for run in start:
         calibrated = calibrated_thresholds(calibration[run], run.thresholds)
         runs.append(Run(run.method, run.configuration, calibrated))
+        started, maintained = calibration_frames(calibration[run])
         thresholds.append(
             {"seed": seed, "data": data, "method": run.method.name, "configuration": run.configuration}
             | dataclasses.asdict(calibrated)
+            | {"n_started": int(started.sum()), "n_maintained": int(maintained.sum())}
         )
+        gated = detect_gated(paired["test"], run.method, calibrated)
+        got = _detection_rows(paired["test"], GATED[run.configuration], gated, REPORTED, variant, seed, data)
+        rows, sequences = rows + got[0], sequences + got[1]
         if first:
             samples[(run.configuration, run.method.name)] = _samples(calibration[run])
     tested = run_split(datasets["test"], paired["test"], runs, nets, device=device)
@@ -299,8 +321,10 @@ class DetectTrackStudy(FolderStudy):
         about = {
             "data": ", ".join(f"{k} ({v})" for k, v in self.roots.items()),
             "seeds": ", ".join(map(str, self.seeds)),
-            "fusion": "λ = 1, vacuous encoding; detect: the main job's gate, θ_cls calibrated on default val",
-            "thresholds": "calibrated per seed, data set, method and configuration on val (95th percentiles)",
+            "fusion": "λ = 1, vacuous encoding; detect: the main job's gate, θ_cls calibrated on the val "
+            "split of the data set tested",
+            "thresholds": "calibrated per seed, data set, method and configuration on that data set's val "
+            "(95th percentiles); detect_gates_*: detection only under those DETECT-branch thresholds",
         }
         rows = pd.DataFrame([r for res in results for r in res["rows"]])
         per_sequence = pd.DataFrame(
