@@ -1,5 +1,6 @@
-"""AUROC, sparsification/AUSE and Spearman ρ: hand values, ties, limits, sklearn/scipy."""
+"""AUROC, AURC, sparsification/AUSE and Spearman ρ: hand values, ties, limits, sklearn/scipy."""
 
+import itertools
 import math
 
 import numpy as np
@@ -9,7 +10,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy import stats
 
-from uavfuse.metrics import auroc, sparsification, spearman_rho
+from uavfuse.metrics import aurc, auroc, sparsification, spearman_rho
 
 
 def test_auroc_hand_values():
@@ -111,3 +112,30 @@ def test_spearman_constant_or_short_is_nan():
     assert math.isnan(spearman_rho([1.0], [2.0]))
     with pytest.raises(ValueError, match="non-finite"):
         spearman_rho([1, np.nan], [1, 2])
+
+
+def test_aurc_hand_values_and_limits():
+    # most certain first: F, ok, ok → risks 1/1, 1/2, 1/3
+    assert aurc([0.1, 0.2, 0.3], [True, False, False]) == pytest.approx((1 + 1 / 2 + 1 / 3) / 3)
+    # the reversed ranking puts the failure last: 0, 0, 1/3
+    assert aurc([0.3, 0.2, 0.1], [True, False, False]) == pytest.approx((1 / 3) / 3)
+    assert aurc([0.5, 0.5, 0.5, 0.5], [True, False, True, False]) == pytest.approx(0.5)  # all tied: the rate
+    assert aurc([0.1, 0.2], [False, False]) == 0.0 and aurc([0.1, 0.2], [True, True]) == 1.0
+    assert math.isnan(aurc([], []))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 4), st.booleans()), min_size=1, max_size=12))
+def test_aurc_with_ties_is_the_mean_over_tie_orders(frames):
+    u = np.array([f[0] for f in frames], dtype=float)
+    fail = np.array([f[1] for f in frames])
+    # every order of the tied frames, most certain first, averaged (small N: all orders of each group)
+    groups = [np.flatnonzero(u == v) for v in np.unique(u)]
+    if np.prod([math.factorial(len(g)) for g in groups]) > 5000:
+        return
+    values = []
+    for perms in itertools.product(*(itertools.permutations(g) for g in groups)):
+        order = np.concatenate([np.array(p, dtype=int) for p in perms])
+        k = np.arange(1, len(order) + 1)
+        values.append(np.mean(np.cumsum(fail[order]) / k))
+    assert aurc(u, fail) == pytest.approx(np.mean(values), abs=1e-12)

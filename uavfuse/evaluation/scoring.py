@@ -25,7 +25,8 @@ Conventions fixed here:
   θ gate is not part of ECE (it measures the belief). Classification-failure AUROC ranks u by
   presence misclassification (b(uav) > b(bg) ≠ presence).
 - Failure detection: on present frames with a candidate box and b(uav) > b(bg), failure =
-  IoU < 0.5; AUROC of u and of σ̂².
+  IoU < 0.5; AUROC of u and of σ̂². Risk–coverage (``aurc_u``): AURC of u over the emitted frames at θ,
+  risk = IoU < 0.5 (a box on a frame whose source GT is absent has IoU 0).
 - θ_cls calibration: the grid {0.05, …, 0.95}; the θ with the highest val Acc wins, ties going to
   the largest θ (the most permissive gate). Gate-eligible frames have a box and b(uav) > b(bg); the
   gate is *active at θ* when it rejects one of them (signal ≥ θ), and *active over the grid* when it
@@ -47,6 +48,7 @@ from uavfuse.metrics import (
     AccCounts,
     CalibrationResult,
     antiuav_acc_counts,
+    aurc,
     auroc,
     average_precision_from_iou,
     calibration_from_confidence,
@@ -185,6 +187,7 @@ def split_metrics(
     failure = scored.iou[eligible] < FAILURE_IOU
     metrics["auroc_fail_u"] = auroc(out.uncertainty[eligible], failure)
     metrics["auroc_fail_sigma2"] = auroc(out.sigma2[eligible], failure)
+    metrics["aurc_u"] = aurc(out.uncertainty[emitted], scored.iou[emitted] < FAILURE_IOU)
     gate_eligible = cand & out.says_uav
     signal = out.gate_signal[gate_eligible]
     metrics["gate_median_signal"] = float(np.median(signal)) if signal.size else float("nan")

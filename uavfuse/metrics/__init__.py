@@ -25,7 +25,7 @@ from .detection import (
 )
 from .overlap import overlap_coefficient
 from .presence import PresenceScores, presence_scores
-from .ranking import SparsificationResult, auroc, sparsification, spearman_rho
+from .ranking import SparsificationResult, aurc, auroc, sparsification, spearman_rho
 
 __all__ = [
     "ACC_VARIANTS",
@@ -40,6 +40,7 @@ __all__ = [
     "antiuav_acc_dataset",
     "antiuav_acc_from_iou",
     "auroc",
+    "aurc",
     "average_precision",
     "average_precision_from_iou",
     "average_precision_per_threshold",

@@ -1,4 +1,9 @@
-"""Rank-based uncertainty metrics: AUROC, sparsification curves + AUSE, Spearman ρ.
+"""Rank-based uncertainty metrics: AUROC, AURC, sparsification curves + AUSE, Spearman ρ.
+
+AURC (area under the risk–coverage curve, Geifman et al. 2019) orders the frames by uncertainty, most
+certain first; the risk at coverage k/N is the failure rate of the k most certain, and AURC is its mean
+over k = 1 … N. Ties in uncertainty enter together: within a tied group the failures are spread evenly,
+which is the expected risk over every order of the tie, so the value does not depend on frame order.
 
 AUROC is the Mann–Whitney statistic on average ranks (scipy.stats.rankdata), exact with ties
 (a tied positive/negative pair counts 1/2), O(N log N); equal to sklearn's ``roc_auc_score``.
@@ -29,6 +34,25 @@ def auroc(scores, labels) -> float:
 
     rank_sum = stats.rankdata(s)[y].sum()
     return float((rank_sum - n_pos * (n_pos + 1) / 2.0) / (n_pos * n_neg))
+
+
+def aurc(uncertainty, failure) -> float:
+    """Area under the risk–coverage curve of ``failure`` (bool ``(N,)``) by ``uncertainty`` (float
+    ``(N,)``, lower = more certain; module docs), in [0, 1], lower is better; NaN when N = 0."""
+    u = as_vector(uncertainty, "uncertainty")
+    f = as_bool_vector(failure, "failure")
+    n = check_lengths(uncertainty=u, failure=f)
+    if n == 0:
+        return float("nan")
+    order = np.argsort(u, kind="stable")
+    _, start, counts = np.unique(u[order], return_index=True, return_counts=True)
+    cum = np.concatenate([[0.0], np.cumsum(f[order], dtype=np.float64)])
+    group = np.repeat(np.arange(start.size), counts)
+    before, size = start[group], counts[group]
+    in_group = (cum[start + counts] - cum[start])[group]
+    k = np.arange(1, n + 1)
+    risk = (cum[before] + (k - before) * in_group / size) / k
+    return float(risk.mean())
 
 
 def spearman_rho(x, y) -> float:

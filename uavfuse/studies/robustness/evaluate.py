@@ -9,7 +9,8 @@ Per condition and setting (:func:`condition_rows`) the metrics are those of the 
 on the common ground truth of both streams' labels (:func:`~uavfuse.evaluation.scoring.common_metrics`),
 the same set of frames and labels for every method; and u as a
 failure signal: ``auroc_cls``, the AUROC of u for a wrong presence decision, ``auroc_fail_u`` for a
-reported box with IoU < 0.5) plus
+reported box with IoU < 0.5, ``aurc_u`` the area under the risk–coverage curve of u over the reported
+boxes, risk = IoU < 0.5) plus
 
 - ``conflict_p99``: the 99th percentile of the inter-stream conflict C between the visible and the
   infrared opinion under the setting's encoding, over the frames where both streams detect (NaN when
@@ -45,6 +46,7 @@ METRICS = (
     "ece",
     "auroc_cls",
     "auroc_fail_u",
+    "aurc_u",
     "conflict_p99",
     "conflict_max",
     "u_fused_median",
