@@ -228,3 +228,23 @@ def test_difference_of_differences_over_two_sequence_sets():
     family = compare([terms], CONFIG)
     assert family.table["verdict"].iloc[0] == "better"
     assert family.table["mean"].iloc[0] == pytest.approx(gain_re.mean() - gain_de.mean())
+
+
+def test_an_arm_in_several_contrasts_is_resampled_once():
+    calls = []
+
+    class Counted:
+        seeds, sequences, n_sequences = (0, 1, 2), "", 4
+
+        def observed(self):
+            return np.zeros(3)
+
+        def replicated(self, counts):
+            calls.append(counts.shape)
+            return np.zeros((3, len(counts)))
+
+    single = Counted()
+    others = [_acc(np.full((3, 4), v)) for v in (0.1, 0.2, 0.3)]
+    family = compare([[(1.0, arm), (-1.0, single)] for arm in others], CONFIG)
+    assert len(calls) == 1 and family.m == 3
+    np.testing.assert_allclose(family.table["mean"], [0.1, 0.2, 0.3])

@@ -88,6 +88,7 @@ class Resampler:
     def __init__(self, config: StatsConfig) -> None:
         self.config = config
         self._cache: dict[tuple, np.ndarray] = {}
+        self._replicated: dict[int, tuple[Arm, np.ndarray]] = {}
 
     @property
     def replicates(self) -> int:
@@ -106,6 +107,14 @@ class Resampler:
 
     def seeds(self, n: int) -> np.ndarray:
         return self._counts(n, ("seeds",))
+
+    def replicated(self, arm: Arm) -> np.ndarray:
+        """``arm.replicated`` under this resampler's draw of its sequence set, computed once per arm object
+        (an arm in several contrasts, e.g. the better single stream, is resampled once)."""
+        if id(arm) not in self._replicated:  # the arm is kept with its value, so its id stays its own
+            counts = self.sequences(arm.n_sequences, arm.sequences)
+            self._replicated[id(arm)] = (arm, arm.replicated(counts))
+        return self._replicated[id(arm)][1]
 
 
 class Arm(Protocol):
@@ -255,9 +264,7 @@ def estimate(terms: Sequence[tuple[float, Arm]], resampler: Resampler) -> Estima
     if any(arm.seeds != seeds for _, arm in terms):
         raise ValueError(f"arms of one contrast must list the same seeds, got {[a.seeds for _, a in terms]}")
     observed = sum(sign * arm.observed() for sign, arm in terms)
-    replicated = sum(
-        sign * arm.replicated(resampler.sequences(arm.n_sequences, arm.sequences)) for sign, arm in terms
-    )
+    replicated = sum(sign * resampler.replicated(arm) for sign, arm in terms)
     valid = np.isfinite(observed)
     if not valid.any():
         nan = float("nan")

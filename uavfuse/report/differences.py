@@ -178,8 +178,13 @@ class _ArmBuilder:
             elif name == "miou":
                 present = self._matrix(key, seeds, f"{prefix}present")
                 arm = SequenceRatio(seeds, self._matrix(key, seeds, f"{prefix}iou_sum"), present)
-            else:
-                arm = PooledAP(seeds, tuple(self._frames(key, s, f"{prefix}present") for s in seeds))
+            else:  # a fused method's own ground truth is the common one: one arm for both
+                present = self._matrix(key, seeds, f"{prefix}present")
+                same = (key, "ap50", seeds, present.tobytes())
+                arm = self._built.get(same) or PooledAP(
+                    seeds, tuple(self._frames(key, s, f"{prefix}present") for s in seeds)
+                )
+                self._built[same] = arm
             self._built[cache] = arm
         return self._built[cache]
 
