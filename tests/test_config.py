@@ -9,7 +9,7 @@ from omegaconf import OmegaConf
 from study_factory import CONF, compose_study, config_leaves
 from study_factory import run_cli as uavfuse
 
-from uavfuse.config import StudyConfig, TrainerConfig, stream_cfg, stream_group
+from uavfuse.config import StudyConfig, TrainerConfig, check_study_config, stream_cfg, stream_group
 from uavfuse.data.stream_config import StreamDataConfig, as_stream_config
 from uavfuse.errors import ConfigError
 
@@ -175,3 +175,13 @@ def test_the_detect_track_paper_experiment_is_the_appendix_on_siamcar():
     assert evidential.kl_anneal_fraction * evidential.epochs == 10  # KL annealed over the first 10 epochs
     assert siamcar.total_steps == 20 * 250
     assert compose_study(["experiment=paper"]).detect_track.backbone == "detector"  # not part of paper
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [("stats.correction=bonferroni", "stats.correction must be one of"), ("stats.alpha=1.5", "stats.alpha")],
+)
+def test_a_bad_statistics_setting_is_refused_before_any_work(override, message):
+    with pytest.raises(ConfigError, match=message):
+        check_study_config(compose_study(["experiment=smoke", override]))
+    check_study_config(compose_study(["experiment=smoke", "stats.correction=bh"]))
