@@ -88,7 +88,7 @@ def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job
     better = diff[diff.verdict == "better"]
     assert ((better.ci_lo > 0) & (better.q < 0.05)).all()
     per_sequence = pd.read_csv(out / "per_sequence.csv")
-    assert set(per_sequence.metric) == {"acc"} and per_sequence.sequence.nunique() >= 1
+    assert set(per_sequence.metric) == {"acc", "common_acc"} and per_sequence.sequence.nunique() >= 1
     assert len(runs(main_job, "smoke", "robustness")) == 1
     # a rerun computes nothing again
     capsys.readouterr()

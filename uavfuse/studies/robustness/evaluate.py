@@ -6,8 +6,8 @@ calibrated once per seed on the clean val split (the main job's rule,
 :func:`uavfuse.evaluation.scoring.calibrate_theta`) and applied unchanged under every corruption.
 Per condition and setting (:func:`condition_rows`) the metrics are those of the evaluation
 (:func:`uavfuse.evaluation.scoring.split_metrics`: ``acc``, ``ap50``, ``miou``, ``ece``; ``common_acc``, Acc
-on the common ground truth of both streams' labels (:func:`~uavfuse.evaluation.scoring.common_metrics`),
-the same set of frames and labels for every method; and u as a
+on the common ground truth of both streams' labels (as :func:`~uavfuse.evaluation.scoring.common_metrics`
+scores it), the same set of frames and labels for every method; and u as a
 failure signal: ``auroc_cls``, the AUROC of u for a wrong presence decision, ``auroc_fail_u`` for a
 reported box with IoU < 0.5, ``aurc_u`` the area under the risk–coverage curve of u over the reported
 boxes, risk = IoU < 0.5) plus
@@ -29,7 +29,6 @@ import pandas as pd
 from uavfuse.evaluation.scoring import (
     FAILURE_IOU,
     acc_per_sequence,
-    common_metrics,
     method_output,
     score_candidates,
     split_metrics,
@@ -95,14 +94,14 @@ def condition_rows(
         out = method_output(paired, setting, gates)
         scored = score_candidates(out, paired)
         common = score_candidates(out, paired, FUSION_ORDER)
-        metrics = split_metrics(out, scored, paired, theta, acc_variant)
-        metrics.update(common_metrics(out, common, paired, theta, acc_variant))
-        metrics.update(pair_metrics[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
-        head = {"method": setting.name, "encoding": setting.encoding, "lambda": setting.lam}
-        rows += [{**head, "metric": name, "value": float(metrics[name])} for name in METRICS]
         per_sequence = {
             "acc": acc_per_sequence(out, scored, paired, theta, acc_variant),
             "common_acc": acc_per_sequence(out, common, paired, theta, acc_variant),
         }
+        metrics = split_metrics(out, scored, paired, theta, acc_variant)
+        metrics.update(pair_metrics[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
+        metrics["common_acc"] = float(np.nanmean(per_sequence["common_acc"]))
+        head = {"method": setting.name, "encoding": setting.encoding, "lambda": setting.lam}
+        rows += [{**head, "metric": name, "value": float(metrics[name])} for name in METRICS]
         sequences.append(pd.DataFrame({**head, "sequence": list(paired.sequences), **per_sequence}))
     return rows, pd.concat(sequences, ignore_index=True)
