@@ -33,7 +33,13 @@ def test_the_detect_track_study_trains_trackers_once_and_writes_its_report(detec
     out = main_job / "reports" / "detect_track"
     tidy = pd.read_csv(out / "tables" / "detect_track.csv")
     assert list(tidy.columns) == ["configuration", "data", "method", "split", "metric", "mean", "std", "n"]
-    assert set(tidy.configuration) == {"detect", "detect_track_peak", "detect_track_verify"}
+    assert set(tidy.configuration) == {
+        "detect",
+        "detect_gates_peak",
+        "detect_gates_verify",
+        "detect_track_peak",
+        "detect_track_verify",
+    }
     assert set(tidy.data) == {"default", "reappearance"} and set(tidy.method) == {"ir", "rgb", "dbf"}
     assert set(tidy.metric) == {"acc", "miou", "track_share", "switches_per_100"} and set(tidy.n) == {2}
     for ext in ("md", "tex"):
