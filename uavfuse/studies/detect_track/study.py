@@ -358,7 +358,7 @@ class DetectTrackStudy(FolderStudy):
         (folder / "findings.md").write_text(text, encoding="utf-8")
         for seed in self.seeds:
             thresholds = [
-                {k: v for k, v in t.items() if k not in ("seed", "data")}
+                {k: v for k, v in t.items() if k not in ("seed", "data", "n_started", "n_maintained")}
                 for res in results
                 for t in res["thresholds"]
                 if t["seed"] == seed and t["data"] == "default"
