@@ -149,7 +149,8 @@ def test_the_detect_track_study_runs_siamcars_architecture_from_a_local_checkpoi
     loaded = weights["backbone.body.conv1.weight"]
     torch.testing.assert_close(loaded, body["conv1.weight"])  # loaded, then kept frozen
     tidy = pd.read_csv(tmp_path / "report" / "tables" / "detect_track.csv")
-    assert set(tidy.configuration) == {"detect", "detect_track_verify"} and set(tidy.method) == {"ir"}
+    assert set(tidy.configuration) == {"detect", "detect_gates_verify", "detect_track_verify"}
+    assert set(tidy.method) == {"ir"}
     assert set(tidy.n) == {1}
     with pytest.raises(SystemExit):
         uavfuse("run", *args, "detect_track.backbone=detector")
