@@ -50,6 +50,7 @@ if TYPE_CHECKING:
 VERDICTS = ("better", "worse", "equivalent", "inconclusive")
 CORRECTIONS = ("holm", "bh")
 COLUMNS = ("mean", "ci_lo", "ci_hi", "se", "p", "q", "verdict")
+FAMILY_COLUMNS = (*COLUMNS, "n_seeds", "n_sequences")  # the columns of Family.table, in order
 _AP_CHUNK = 256  # replicates per AP block: bounds memory at 256 × frames floats
 
 

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from uavfuse.evaluation.statistics import (
+    FAMILY_COLUMNS,
     Arm,
     Family,
     PooledAP,
@@ -55,15 +56,7 @@ DIFFERENCE_COLUMNS = [
     "metric",
     "arm_a",
     "arm_b",
-    "mean",
-    "ci_lo",
-    "ci_hi",
-    "se",
-    "p",
-    "q",
-    "verdict",
-    "n_seeds",
-    "n_sequences",
+    *FAMILY_COLUMNS,
 ]
 SEQUENCE_COLUMNS = ("sequence", "acc", "iou_sum", "present")  # and their common_ twins where logged
 CANDIDATE_COLUMNS = ("sequence", "score", "hit")

@@ -22,7 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from uavfuse.evaluation.statistics import Family, StatsConfig, compare, sequence_mean
+from uavfuse.evaluation.statistics import FAMILY_COLUMNS, Family, StatsConfig, compare, sequence_mean
 
 SEQUENCE_COLUMNS = ["data", "configuration", "method", "seed", "split", "sequence", "metric", "value"]
 COLUMNS = [
@@ -35,15 +35,7 @@ COLUMNS = [
     "metric",
     "arm_a",
     "arm_b",
-    "mean",
-    "ci_lo",
-    "ci_hi",
-    "se",
-    "p",
-    "q",
-    "verdict",
-    "n_seeds",
-    "n_sequences",
+    *FAMILY_COLUMNS,
 ]
 DETECT = "detect"
 TRACKING = ("detect_track_peak", "detect_track_verify")

@@ -24,7 +24,7 @@ from collections.abc import Sequence
 import numpy as np
 import pandas as pd
 
-from uavfuse.evaluation.statistics import Family, StatsConfig, compare, sequence_mean
+from uavfuse.evaluation.statistics import FAMILY_COLUMNS, Family, StatsConfig, compare, sequence_mean
 
 CONDITION = ["corruption", "modality", "severity"]
 SETTING = ["method", "encoding", "lambda"]
@@ -37,15 +37,7 @@ COLUMNS = [
     "metric",
     "arm_a",
     "arm_b",
-    "mean",
-    "ci_lo",
-    "ci_hi",
-    "se",
-    "p",
-    "q",
-    "verdict",
-    "n_seeds",
-    "n_sequences",
+    *FAMILY_COLUMNS,
 ]
 BASELINE = "abf"
 CHALLENGERS = ("dbf", "dbf_doc")
