@@ -205,11 +205,14 @@ class RobustnessConfig:
     """The robustness study (``task: robustness``, ``make run EXP=robustness``;
     ``uavfuse.studies.robustness``): the study's trained detectors under every corruption of ``degrade`` on
     ``split``, every ``frame_stride``-th record frame, each method × ``encodings`` (× ``lambdas`` for DBF /
-    DBF-doc), θ_cls calibrated on clean val; ``extra_view`` and ``view_methods`` its N-view section;
+    DBF-doc), θ_cls calibrated on clean val and, as a second arm, on the val split under the same condition
+    (every ``val_frame_stride``-th val record frame, the frames the N-view section calibrates on too);
+    ``extra_view`` and ``view_methods`` its N-view section;
     ``workers`` processes run the corrupted streams' inference side by side; the report goes to ``out``."""
 
     split: str = "test"
     frame_stride: int = 12
+    val_frame_stride: int = 4
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     encodings: list[str] = field(default_factory=lambda: ["vacuous", "objectness"])
     lambdas: list[float] = field(default_factory=lambda: [0.25, 1.0, 4.0])

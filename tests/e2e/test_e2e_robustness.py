@@ -48,7 +48,11 @@ def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job
     } | {("both", "offset"), ("both", "dropout")}
     assert set(tidy.severity) == {0, 4} and set(tidy.split) == {"test"} and set(tidy.n) <= {0, 2}
     assert (tidy[tidy.metric == "acc"].n == 2).all()  # C p99 is undefined where no pair ever detects
-    assert {"acc", "ap50", "ece", "conflict_p99", "u_fused_median"} <= set(tidy.metric)
+    assert {"acc", "ap50", "ece", "conflict_p99", "u_fused_median", "acc_condition_theta"} <= set(tidy.metric)
+    theta = tidy[tidy.metric.isin(["theta_cls", "theta_cls_condition"])].pivot_table(
+        index=["corruption", "modality", "severity", "method", "lambda"], columns="metric", values="mean"
+    )
+    assert theta.theta_cls.groupby(["method", "lambda"]).nunique().eq(1).all()  # one clean θ per setting
     assert set(tidy[tidy.method == "dbf"]["lambda"]) == {0.25, 1.0, 4.0}
     # an infrared corruption leaves the RGB stream's own metrics exactly as clean
     rgb = tidy[(tidy.method == "rgb") & (tidy.modality == "infrared")].set_index(
@@ -84,11 +88,13 @@ def test_the_robustness_study_reuses_the_main_job_and_writes_its_report(main_job
     assert {"corruption", "modality", "severity", "arm_a", "arm_b", "mean", "ci_lo", "ci_hi", "q"} <= set(
         diff
     )
-    assert set(diff.family) >= {"dbf vs abf", "fused vs better single"}
+    assert set(diff.family) >= {"dbf vs abf", "fused vs better single", "condition θ vs clean θ"}
     better = diff[diff.verdict == "better"]
     assert ((better.ci_lo > 0) & (better.q < 0.05)).all()
     per_sequence = pd.read_csv(out / "per_sequence.csv")
-    assert set(per_sequence.metric) == {"acc", "common_acc"} and per_sequence.sequence.nunique() >= 1
+    assert set(per_sequence.metric) == {"acc", "common_acc", "acc_condition_theta"}
+    assert per_sequence.sequence.nunique() >= 1
+    assert "## θ_cls from the condition's val split" in findings
     assert len(runs(main_job, "smoke", "robustness")) == 1
     # a rerun computes nothing again
     capsys.readouterr()

@@ -9,17 +9,22 @@ import itertools
 import numpy as np
 import pandas as pd
 import pytest
+from record_factory import theta_frames
 
 from uavfuse.errors import ConfigError
+from uavfuse.evaluation.scoring import calibrated_thetas
 from uavfuse.evaluation.statistics import Family, StatsConfig
+from uavfuse.fusion.methods import Method, stream_conflict
 from uavfuse.studies.robustness.conditions import Condition, conditions
 from uavfuse.studies.robustness.differences import COLUMNS, differences, sequence_frame
+from uavfuse.studies.robustness.evaluate import METRICS, condition_rows
 from uavfuse.studies.robustness.findings import (
     comparison_section,
     findings,
     fusion_section,
     sanity_section,
     signal_section,
+    theta_section,
 )
 from uavfuse.studies.robustness.tables import (
     TIDY_COLUMNS,
@@ -111,13 +116,15 @@ STATS = StatsConfig(replicates=1000)
 SEQUENCES = [f"s{i:02d}" for i in range(20)]
 
 
-def per_sequence(acc: dict) -> pd.DataFrame:
+def per_sequence(acc: dict, tuned: dict | None = None) -> pd.DataFrame:
     """Per-sequence Acc frames as the evaluation makes them: ``acc[(corruption, modality, severity)]
-    [method]`` is an array [seeds × sequences]."""
+    [method]`` is an array [seeds × sequences]; ``tuned``, keyed alike, the Acc at the condition-val θ
+    where it differs from ``acc``."""
     parts = []
     for (corruption, modality, severity), methods in acc.items():
         for method, values in methods.items():
-            for seed, row in enumerate(values):
+            at_condition_theta = (tuned or {}).get((corruption, modality, severity), {}).get(method, values)
+            for seed, (row, row_tuned) in enumerate(zip(values, at_condition_theta, strict=True)):
                 parts.append(
                     pd.DataFrame(
                         {
@@ -127,6 +134,7 @@ def per_sequence(acc: dict) -> pd.DataFrame:
                             "sequence": SEQUENCES,
                             "acc": row,
                             "common_acc": row,
+                            "acc_condition_theta": row_tuned,
                             "seed": seed,
                             "corruption": corruption,
                             "modality": modality,
@@ -160,7 +168,9 @@ def _hand_study():
             for m, v in (("ir", 0.7), ("rgb", 0.6))
         ]
     )
-    return differences(per_sequence(acc), choice, ["vacuous"], [1.0], STATS)
+    # ABF under the crossover gains 0.08 from a θ calibrated on the corrupted val split
+    tuned = {("crossover", "infrared", 4): {"abf": abf - 0.02 + rng.normal(0, 0.005, (3, 20))}}
+    return differences(per_sequence(acc, tuned), choice, ["vacuous"], [1.0], STATS)
 
 
 def test_differences_per_condition_with_the_clean_frames_once():
@@ -174,6 +184,12 @@ def test_differences_per_condition_with_the_clean_frames_once():
     fused = table[table.family == "fused vs better single"]
     assert set(fused.arm_b) == {"ir/1.0/vacuous"}  # IR has the higher clean val Acc
     assert families["dbf vs abf"].m == 4 and families["fused vs better single"].m == 2
+    theta = table[table.family == "condition θ vs clean θ"].set_index(["corruption", "comparison"])
+    assert families["condition θ vs clean θ"].m == 10  # {clean, crossover s4} × 5 methods
+    gain = theta.loc[("crossover", "abf: θ from condition val − θ from clean val")]
+    assert gain["verdict"] == "better" and gain["mean"] == pytest.approx(0.08, abs=0.005)
+    assert gain["arm_a"] == "abf/1.0/vacuous @ condition-val θ" and gain["arm_b"].endswith("@ clean-val θ")
+    assert (theta.drop(index=gain.name).verdict == "equivalent").all()  # the same Acc at both θ
     sanity = table[table.family == "sanity"].iloc[0]
     assert sanity["comparison"] == "ir: severity 4 − clean" and sanity["verdict"] == "worse"
     assert sanity["mean"] == pytest.approx(-0.5)  # ir − 0.3 against the clean ir + 0.2
@@ -284,6 +300,18 @@ def test_sanity_section_computes_its_checks(shift, state):
     assert state in text
 
 
+def test_theta_section_counts_the_corrupted_conditions_and_states_the_clean_control():
+    table, families = _hand_study()
+    text = "\n".join(theta_section(table, families["condition θ vs clean θ"], STATS))
+    assert "Holm-adjusted over the m = 10" in text
+    assert "| ABF | vacuous | 1 | 0 | 0 | 0 |" in text and "| IR | vacuous | 0 | 1 | 0 | 0 |" in text
+    assert "- ABF (vacuous), condition-val θ − clean-val θ = +0.000 [+0.000, +0.000], equivalent" in text
+    assert (
+        "- abf: θ from condition val − θ from clean val (vacuous) under infrared/crossover s4 = +0.08" in text
+    )
+    assert theta_section(table[table.family != "condition θ vs clean θ"], None, STATS) == []
+
+
 def test_signal_section_draws_no_conclusion():
     paired = pd.DataFrame({"metric": ["auroc_fail_u"], "mean": [0.1]})
     assert "draws no conclusion" in "\n".join(signal_section(paired))
@@ -300,3 +328,18 @@ def test_findings_put_the_sections_together():
     assert "Largest C p99 under a corruption: infrared/crossover s4 0.041" in text
     assert "## DBF and DBF-doc against ABF (test Acc)" in text and "## Sanity checks" in text
     assert "beats" not in text and "ties" not in text
+
+
+def test_condition_rows_score_the_condition_theta_beside_the_clean_one():
+    # IR's Acc is 0.3 at θ ≤ 0.32 (the true detection's u) and 1 for θ in (0.32, 0.6]
+    paired = theta_frames(0.6)
+    ir = Method("ir")
+    conflicts = {"vacuous": stream_conflict(paired, "vacuous")}
+    assert calibrated_thetas(paired, [ir], {}, "antiuav") == {ir: 0.6}  # the largest of the best θ
+    rows, sequences = condition_rows(paired, {ir: 0.3}, {}, "antiuav", conflicts, {ir: 0.6})
+    value = {r["metric"]: r["value"] for r in rows}
+    assert value["acc"] == pytest.approx(0.3) and value["acc_condition_theta"] == pytest.approx(1.0)
+    assert (value["theta_cls"], value["theta_cls_condition"]) == (0.3, 0.6)
+    assert sequences.acc_condition_theta.tolist() == pytest.approx([1.0])
+    without, _ = condition_rows(paired, {ir: 0.3}, {}, "antiuav", conflicts)
+    assert {r["metric"] for r in without} == set(METRICS)  # the N-view section has one θ

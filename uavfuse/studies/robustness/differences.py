@@ -9,6 +9,10 @@ Each family is adjusted on its own:
   on the common ground truth (``common_acc``: either modality's labels, one set of frames and labels for
   both arms), the stream chosen once per encoding on the clean val split (the higher mean common-truth Acc
   over seeds; IR on a tie);
+- ``condition θ vs clean θ``: every method at λ = 1 per condition and encoding, Acc at θ_cls calibrated
+  on the val split under that condition against Acc at the clean-val θ_cls, on the same test frames (the
+  clean condition's row measures only the smaller calibration set: the val frames at the study's val
+  frame stride against every val frame);
 - ``sanity``: each stream under its own modality's reference corruption (infrared crossover, visible low
   light) at severity 4 against the clean frames.
 
@@ -43,7 +47,8 @@ BASELINE = "abf"
 CHALLENGERS = ("dbf", "dbf_doc")
 SANITY = {"infrared": ("crossover", "ir"), "visible": ("low_light", "rgb")}
 FUSED_LAMBDA = 1.0
-FAMILIES = ("dbf vs abf", "fused vs better single", "sanity")
+FAMILIES = ("dbf vs abf", "fused vs better single", "condition θ vs clean θ", "sanity")
+CONDITION_THETA = "acc_condition_theta"
 
 
 def label(method: str, lam: float, encoding: str) -> str:
@@ -122,13 +127,27 @@ def differences(
 ) -> tuple[pd.DataFrame, dict[str, Family]]:
     """Every family's rows (module docs) and each family's facts (its m and p source), by family name."""
     arms, common = _Arms(per_sequence), _Arms(per_sequence, "common_acc")
+    tuned = _Arms(per_sequence, CONDITION_THETA)
+    methods = list(dict.fromkeys(per_sequence.method))
     conds = _conditions(per_sequence)
     plans: dict[str, tuple[list, list]] = {name: ([], []) for name in FAMILIES}
 
-    def add(family, comparison, cond, a_key, b_key, b_cond=None, source=arms, metric="acc") -> None:
-        a, b = source.get(cond, a_key), source.get(b_cond or cond, b_key)
+    def add(
+        family,
+        comparison,
+        cond,
+        a_key,
+        b_key,
+        b_cond=None,
+        source=arms,
+        metric="acc",
+        a_source=None,
+        tags=("", ""),
+    ) -> None:
+        a, b = (a_source or source).get(cond, a_key), source.get(b_cond or cond, b_key)
         if a is not None and b is not None:
-            plans[family][0].append((family, comparison, cond, label(*a_key), label(*b_key), metric))
+            names = (label(*a_key) + tags[0], label(*b_key) + tags[1])
+            plans[family][0].append((family, comparison, cond, *names, metric))
             plans[family][1].append([(1.0, a), (-1.0, b)])
 
     for cond in conds:
@@ -153,6 +172,16 @@ def differences(
                     source=common,
                     metric="common_acc",
                 )
+            for method in methods:
+                add(
+                    "condition θ vs clean θ",
+                    f"{method}: θ from condition val − θ from clean val",
+                    cond,
+                    (method, 1.0, encoding),
+                    (method, 1.0, encoding),
+                    a_source=tuned,
+                    tags=(" @ condition-val θ", " @ clean-val θ"),
+                )
     clean = next((c for c in conds if c[2] == 0), None)
     for modality, (corruption, method) in SANITY.items():
         hit = [c for c in conds if c[0] == corruption and c[1] == modality and c[2] == 4]
@@ -170,12 +199,13 @@ def differences(
 
 
 def sequence_frame(parts: Sequence[pd.DataFrame]) -> pd.DataFrame:
-    """The tidy per-sequence rows (:data:`SEQUENCE_COLUMNS`; metrics ``acc`` and ``common_acc``) from the
-    evaluation's per-sequence frames."""
+    """The tidy per-sequence rows (:data:`SEQUENCE_COLUMNS`; metrics ``acc``, ``common_acc`` and, where
+    evaluated, ``acc_condition_theta``) from the evaluation's per-sequence frames."""
     if not parts:
         return pd.DataFrame(columns=SEQUENCE_COLUMNS)
     wide = pd.concat(parts, ignore_index=True)
     keys = [c for c in SEQUENCE_COLUMNS if c not in ("metric", "value")]
-    tidy = wide.melt(id_vars=keys, value_vars=["acc", "common_acc"], var_name="metric", value_name="value")
+    metrics = [m for m in ("acc", "common_acc", CONDITION_THETA) if m in wide.columns]
+    tidy = wide.melt(id_vars=keys, value_vars=metrics, var_name="metric", value_name="value")
     tidy["lambda"] = tidy["lambda"].astype(float)
     return tidy[SEQUENCE_COLUMNS]

@@ -3,7 +3,9 @@
 A *setting* is one :class:`~uavfuse.fusion.methods.Method` (method, λ, encoding) of
 :func:`uavfuse.workflow.evaluations.expand_jobs` (λ varies for DBF and DBF-doc only). Its θ_cls is
 calibrated once per seed on the clean val split (the main job's rule,
-:func:`uavfuse.evaluation.scoring.calibrate_theta`) and applied unchanged under every corruption.
+:func:`uavfuse.evaluation.scoring.calibrate_theta`) and applied unchanged under every corruption; the
+second arm's θ_cls (``theta_cls_condition``) is calibrated by the same rule on the val split under the
+condition scored, and ``acc_condition_theta`` is Acc at it (``theta_cls``: the clean one).
 Per condition and setting (:func:`condition_rows`) the metrics are those of the evaluation
 (:func:`uavfuse.evaluation.scoring.split_metrics`: ``acc``, ``ap50``, ``miou``, ``ece``; ``common_acc``, Acc
 on the common ground truth of both streams' labels (as :func:`~uavfuse.evaluation.scoring.common_metrics`
@@ -50,6 +52,7 @@ METRICS = (
     "conflict_max",
     "u_fused_median",
 )
+CONDITION_THETA_METRICS = ("acc_condition_theta", "theta_cls", "theta_cls_condition")
 
 
 def settings(methods: Sequence[str], encodings: Sequence[str], lambdas: Sequence[float]) -> list[Method]:
@@ -76,11 +79,13 @@ def condition_rows(
     gates: Mapping[str, GateFn],
     acc_variant: str,
     conflicts: Mapping[str, np.ndarray],
+    condition_thetas: Mapping[Method, float] | None = None,
 ) -> tuple[list[dict[str, object]], pd.DataFrame]:
-    """One row per (setting, metric of :data:`METRICS`): ``method, encoding, lambda, metric, value``; and
-    each setting's Acc per sequence (``method, encoding, lambda, sequence, acc, common_acc``; the rows'
-    ``acc`` and ``common_acc`` are their means). ``conflicts[encoding]`` is :func:`stream_conflict` of
-    ``paired`` under each setting's encoding."""
+    """One row per (setting, metric of :data:`METRICS`, and of :data:`CONDITION_THETA_METRICS` when
+    ``condition_thetas`` are given): ``method, encoding, lambda, metric, value``; and each setting's Acc
+    per sequence (``method, encoding, lambda, sequence, acc, common_acc`` and ``acc_condition_theta``; the
+    rows' values are their means). ``conflicts[encoding]`` is :func:`stream_conflict` of ``paired`` under
+    each setting's encoding."""
     both = both_detect(paired)
     pair_metrics = {
         encoding: {
@@ -101,7 +106,17 @@ def condition_rows(
         metrics = split_metrics(out, scored, paired, theta, acc_variant)
         metrics.update(pair_metrics[setting.encoding], u_fused_median=float(np.median(out.uncertainty)))
         metrics["common_acc"] = float(np.nanmean(per_sequence["common_acc"]))
+        names = METRICS
+        if condition_thetas is not None:
+            theta_c = condition_thetas[setting]
+            per_sequence["acc_condition_theta"] = acc_per_sequence(out, scored, paired, theta_c, acc_variant)
+            metrics.update(
+                acc_condition_theta=float(np.nanmean(per_sequence["acc_condition_theta"])),
+                theta_cls=theta,
+                theta_cls_condition=theta_c,
+            )
+            names = METRICS + CONDITION_THETA_METRICS
         head = {"method": setting.name, "encoding": setting.encoding, "lambda": setting.lam}
-        rows += [{**head, "metric": name, "value": float(metrics[name])} for name in METRICS]
+        rows += [{**head, "metric": name, "value": float(metrics[name])} for name in names]
         sequences.append(pd.DataFrame({**head, "sequence": list(paired.sequences), **per_sequence}))
     return rows, pd.concat(sequences, ignore_index=True)

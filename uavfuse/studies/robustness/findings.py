@@ -148,6 +148,47 @@ def fusion_section(diff: pd.DataFrame, family: Family | None, stats: StatsConfig
     return [*lines, ""]
 
 
+def theta_section(diff: pd.DataFrame, family: Family | None, stats: StatsConfig) -> list[str]:
+    """Acc at θ_cls calibrated on the condition's own val split against Acc at the clean-val θ_cls: verdict
+    counts per method and encoding, the clean row (the smaller calibration set alone) and the largest
+    decided gains."""
+    rows = diff[diff.family == "condition θ vs clean θ"]
+    if family is None or rows.empty:
+        return []
+    lines = [
+        "## θ_cls from the condition's val split against θ_cls from clean val (test Acc)",
+        "",
+        "If fusion cannot use u under a corruption only because a clean θ does not transfer, Acc at a θ "
+        "calibrated on the corrupted val split is higher. The clean condition's row compares the two "
+        "calibration sets alone (strided val frames against every val frame).",
+        "",
+        scheme(stats, family, "conditions × encodings × methods"),
+        "",
+        "| method | encoding | better | equivalent | inconclusive | worse |",
+        "|---|---|---|---|---|---|",
+    ]
+    keyed = rows.assign(
+        method=rows.arm_a.str.split("/").str[0],
+        encoding=rows.arm_a.str.split("/").str[2].str.split(" ").str[0],
+    )
+    for (method, encoding), group in keyed.groupby(["method", "encoding"], sort=False):
+        c = _counts(group[group.severity > 0])
+        lines.append(
+            f"| {DISPLAY.get(method, method)} | {encoding} | {c['better']} | {c['equivalent']} | "
+            f"{c['inconclusive']} | {c['worse']} |"
+        )
+    lines += ["", "Counts over the corrupted conditions (severity ≥ 1). The clean rows:", ""]
+    for r in keyed[keyed.severity == 0].to_dict("records"):
+        name = f"{DISPLAY.get(r['method'], r['method'])} ({r['encoding']}), condition-val θ − clean-val θ"
+        lines.append("- " + describe(name, r))
+    decided = keyed[(keyed.severity > 0) & keyed.verdict.isin(["better", "worse"])]
+    if not decided.empty:
+        lines += ["", "Corrupted conditions with a verdict (largest first):", ""]
+        for r in decided.sort_values("mean", key=np.abs, ascending=False).head(2 * TOP).to_dict("records"):
+            lines.append("- " + describe(f"{r['comparison']} ({r['encoding']}) under {_where(r)}", r))
+    return [*lines, ""]
+
+
 def sanity_section(tidy: pd.DataFrame, diff: pd.DataFrame, stats: StatsConfig) -> list[str]:
     """Each stream under its own reference corruption at severity 4 against clean (with its interval), and
     whether a single-modality corruption leaves the other stream's own metrics untouched."""
@@ -197,6 +238,7 @@ def findings(
     parts += comparison_section(diff, families.get("dbf vs abf"), stats)
     parts += signal_section(paired)
     parts += fusion_section(diff, families.get("fused vs better single"), stats)
+    parts += theta_section(diff, families.get("condition θ vs clean θ"), stats)
     parts += sanity_section(tidy, diff, stats)
     if views is not None and not views.empty:
         parts += views_section(views, about.get("extra view", "an extra view"))

@@ -4,8 +4,8 @@ Everything the main job trained is opened from the study's manifest (:mod:`uavfu
 this study retrains nothing: a missing detector, gate or clean records is an error that says to run the
 main job first.
 The corrupted streams' records (:func:`uavfuse.workflow.inference.infer_stream` under a
-:class:`~uavfuse.degrade.Degradation`, every ``frame_stride``-th record frame) are artifacts of their
-own, built once in the study's worker processes and reused by a rerun.
+:class:`~uavfuse.degrade.Degradation`, every ``subsample``-th record frame of their split) are
+artifacts of their own, built once in the study's worker processes and reused by a rerun.
 """
 
 from __future__ import annotations
@@ -32,14 +32,16 @@ from uavfuse.workflow.training import Settings, parse_settings
 
 @dataclass(frozen=True)
 class CorruptedStream:
-    """The records of ``modality``'s detector of ``seed`` on ``split`` under ``degradation``, stored under
-    the stream name ``view`` (the modality itself, or an extra view's name)."""
+    """The records of ``modality``'s detector of ``seed`` on every ``subsample``-th record frame of
+    ``split`` under ``degradation``, stored under the stream name ``view`` (the modality itself, or an
+    extra view's name)."""
 
     seed: int
     modality: str
     split: str
     degradation: Degradation
     view: str
+    subsample: int
 
 
 @dataclass(frozen=True)
@@ -67,9 +69,7 @@ def stream_settings(cfg: DictConfig) -> dict[str, Settings]:
     return {m: parse_settings(stream_cfg(cfg, m)) for m in cfg.modalities}
 
 
-def _infer(
-    settings: Settings, stream: CorruptedStream, weights: Artifact, store: ArtifactStore, subsample: int
-) -> Artifact:
+def _infer(settings: Settings, stream: CorruptedStream, weights: Artifact, store: ArtifactStore) -> Artifact:
     return infer_stream(
         settings,
         stream.modality,
@@ -77,13 +77,13 @@ def _infer(
         weights,
         store,
         degradation=stream.degradation,
-        subsample=subsample,
+        subsample=stream.subsample,
         progress=False,
     )
 
 
-def _infer_process(settings: Settings, stream: CorruptedStream, weights: Artifact, root: str, subsample: int):
-    _infer(settings, stream, weights, ArtifactStore(root), subsample)
+def _infer_process(settings: Settings, stream: CorruptedStream, weights: Artifact, root: str):
+    _infer(settings, stream, weights, ArtifactStore(root))
 
 
 def corrupted_records(
@@ -96,17 +96,16 @@ def corrupted_records(
     study's worker processes: :meth:`uavfuse.studies.base.Study.in_workers`)."""
     root = str(cfg.paths.artifacts)
     lookup = ArtifactStore(root, read_only=True)
-    subsample = int(cfg.robustness.frame_stride)
     by_modality = stream_settings(cfg)
 
     def task(stream: CorruptedStream) -> tuple:
         weights = inputs[stream.seed].weights[stream.modality]
-        return by_modality[stream.modality], stream, weights, root, subsample
+        return by_modality[stream.modality], stream, weights, root
 
     def find(stream: CorruptedStream) -> Artifact | None:
-        settings, _, weights, _, _ = task(stream)
+        settings, _, weights, _ = task(stream)
         try:
-            return _infer(settings, stream, weights, lookup, subsample)
+            return _infer(settings, stream, weights, lookup)
         except MissingArtifactError:
             return None
 
@@ -119,11 +118,12 @@ def corrupted_records(
 
 
 def condition_streams(
-    condition: Condition, seed: int, modalities: Sequence[str], split: str
+    condition: Condition, seed: int, modalities: Sequence[str], split: str, subsample: int
 ) -> list[CorruptedStream]:
-    """The corrupted streams ``condition`` needs for ``seed`` on ``split`` (none when clean)."""
+    """The corrupted streams ``condition`` needs for ``seed`` on every ``subsample``-th record frame of
+    ``split`` (none when clean)."""
     degradation = condition.degradation(seed)
-    return [CorruptedStream(seed, m, split, degradation, m) for m in condition.touched(modalities)]
+    return [CorruptedStream(seed, m, split, degradation, m, subsample) for m in condition.touched(modalities)]
 
 
 @functools.lru_cache(maxsize=16)

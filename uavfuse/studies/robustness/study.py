@@ -2,12 +2,14 @@
 controlled degradation, every method evaluated per condition, a report in ``robustness.out``.
 
 Steps: the conditions of ``degrade`` (:mod:`uavfuse.studies.robustness.conditions`); per seed the main job's
-artifacts, read-only (:mod:`uavfuse.studies.robustness.records`); the corrupted streams' records, built in
-``robustness.workers`` processes; θ_cls per setting calibrated on the clean val split; every setting's
-metrics per (seed, condition) on the ``robustness.split`` frames (every ``frame_stride``-th record
-frame; :mod:`uavfuse.studies.robustness.evaluate`); the N-view section (``robustness.extra_view``); tables,
-figures and ``findings.md`` written into a temporary folder that replaces ``out`` only when complete; an
-MLflow run (``kind=robustness``) under the study's parent run holding the report.
+artifacts, read-only (:mod:`uavfuse.studies.robustness.records`); the corrupted streams' records (the
+scored split at every ``frame_stride``-th record frame, val at every ``val_frame_stride``-th), built in
+``robustness.workers`` processes; θ_cls per setting calibrated on the clean val split and, per condition,
+on the val split under that condition; every setting's metrics per (seed, condition) on the
+``robustness.split`` frames (:mod:`uavfuse.studies.robustness.evaluate`); the N-view section
+(``robustness.extra_view``); tables, figures and ``findings.md`` written into a temporary folder that
+replaces ``out`` only when complete; an MLflow run (``kind=robustness``) under the study's parent run
+holding the report.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from uavfuse.evaluation.statistics import stats_config
 from uavfuse.evidential import ENCODINGS
 from uavfuse.fusion.methods import FUSION_ORDER, METHODS, Method, stream_conflict
 from uavfuse.names import EVAL_SPLITS, STREAM_METHODS
+from uavfuse.records.paired import PairedFrames
 from uavfuse.report.render import write_table
 from uavfuse.studies.base import FolderStudy
 from uavfuse.studies.robustness import figures
@@ -62,6 +65,11 @@ FIGURE_LAMBDA = 1.0  # DBF methods' λ in the figures and the N-view section: th
 UNCERTAINTY_METHODS = ("abf", "dbf", "dbf_doc")
 
 
+def _subsample(rb: DictConfig, split: str) -> int:
+    """Every how many record frames of ``split`` the study reads (val: calibration; the scored split)."""
+    return int(rb.val_frame_stride if split == "val" else rb.frame_stride)
+
+
 def _extra_streams(cfg: DictConfig, seed: int) -> list[CorruptedStream]:
     view = cfg.robustness.extra_view
     scope, name = parse_corruption(view.corruption, "robustness.extra_view.corruption")
@@ -70,7 +78,10 @@ def _extra_streams(cfg: DictConfig, seed: int) -> list[CorruptedStream]:
         raise ConfigError(
             f"robustness.extra_view: {view.corruption} does not change the {view.modality} frames"
         )
-    return [CorruptedStream(seed, view.modality, split, degradation, view.name) for split in EVAL_SPLITS]
+    return [
+        CorruptedStream(seed, view.modality, split, degradation, view.name, _subsample(cfg.robustness, split))
+        for split in EVAL_SPLITS
+    ]
 
 
 def _tag(rows: list[dict], **head) -> list[dict]:
@@ -91,9 +102,9 @@ def _clean_val_acc(val, thetas, gates, variant, seed: int) -> list[dict]:
     return rows
 
 
-def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, keep):
+def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, strides, keep):
     """Seed-level metric rows of every condition, their per-sequence Acc, the clean val Acc of the single
-    streams, the C samples (vacuous) and the N-view rows."""
+    streams, the C samples (vacuous) and the N-view rows; ``strides[split]``: the record frame stride read."""
     rb = cfg.robustness
     gates = {e: load_gate(a) for e, a in inputs.gates.items()}
     variant = cfg.eval.acc_variant
@@ -102,9 +113,14 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
     choice = _clean_val_acc(val, thetas, gates, variant, inputs.seed)
     clean = inputs.clean[rb.split]
     rows, sequences, conflicts = [], [], {}
+
+    def views(condition: Condition, split: str) -> PairedFrames:
+        streams = condition_streams(condition, inputs.seed, cfg.modalities, split, _subsample(rb, split))
+        return paired_views(inputs.clean[split], {s.view: artifacts[s] for s in streams}, strides[split])
+
     for condition in conds:
-        streams = condition_streams(condition, inputs.seed, cfg.modalities, rb.split)
-        paired = paired_views(clean, {s.view: artifacts[s] for s in streams}, stride)
+        paired = views(condition, rb.split)
+        condition_thetas = calibrated_thetas(views(condition, "val"), chosen, gates, variant)
         head = {
             "seed": inputs.seed,
             "corruption": condition.name,
@@ -113,7 +129,7 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
             "split": rb.split,
         }
         c = {encoding: stream_conflict(paired, encoding) for encoding in rb.encodings}
-        metric_rows, per_sequence = condition_rows(paired, thetas, gates, variant, c)
+        metric_rows, per_sequence = condition_rows(paired, thetas, gates, variant, c, condition_thetas)
         rows += _tag(metric_rows, **head)
         sequences.append(per_sequence.assign(**head))
         both = both_detect(paired)
@@ -125,8 +141,8 @@ def _evaluate_seed(cfg, inputs: SeedInputs, conds, artifacts, chosen, stride, ke
     view_rows = []
     for label, added in (("2 streams", ()), (f"3 views (+{rb.extra_view.name})", tuple(extra.values()))):
         by_split = {s.split: {s.view: artifacts[s]} for s in added}
-        val = paired_views(inputs.clean["val"], by_split.get("val", {}), stride)
-        test = paired_views(clean, by_split.get(rb.split, {}), stride)
+        val = paired_views(inputs.clean["val"], by_split.get("val", {}), strides["val"])
+        test = paired_views(clean, by_split.get(rb.split, {}), strides[rb.split])
         view_thetas = calibrated_thetas(val, chosen_views, gates, variant)
         c = {encoding: stream_conflict(test, encoding) for encoding in rb.encodings}
         view_rows += _tag(
@@ -166,13 +182,13 @@ def _uncertainty_samples(keep, tidy: pd.DataFrame):
 @dataclass(frozen=True)
 class Built:
     """What the evaluation reads: the conditions, the settings evaluated, each seed's trained inputs,
-    every corrupted stream's records artifact and the record frame stride."""
+    every corrupted stream's records artifact and the frame stride read per split (``val``: calibration)."""
 
     conditions: list[Condition]
     settings: list[Method]
     inputs: dict[int, SeedInputs]
     artifacts: dict[CorruptedStream, Artifact]
-    stride: int
+    strides: dict[str, int]
 
 
 @dataclass(frozen=True)
@@ -204,8 +220,9 @@ class RobustnessStudy(FolderStudy):
         cfg, rb = self.cfg, self.cfg.robustness
         if rb.split not in EVAL_SPLITS:
             raise ConfigError(f"robustness.split must be val or test, got {rb.split!r}")
-        if isinstance(rb.frame_stride, bool) or int(rb.frame_stride) < 1:
-            raise ConfigError(f"robustness.frame_stride must be an int >= 1, got {rb.frame_stride!r}")
+        for key in ("frame_stride", "val_frame_stride"):
+            if isinstance(rb[key], bool) or int(rb[key]) < 1:
+                raise ConfigError(f"robustness.{key} must be an int >= 1, got {rb[key]!r}")
         unknown = sorted(set(rb.methods) - set(METHODS)) + sorted(set(rb.encodings) - set(ENCODINGS))
         if unknown or not rb.methods or not rb.encodings:
             raise ConfigError(f"robustness: unknown or no methods/encodings {unknown}; methods {METHODS}")
@@ -223,23 +240,30 @@ class RobustnessStudy(FolderStudy):
         conds = conditions(OmegaConf.to_container(cfg.degrade.corruptions), list(cfg.degrade.severities))
         encodings = list(rb.encodings)
         chosen = settings(rb.methods, encodings, rb.lambdas)
-        stride = records_stride(parse_settings(cfg), rb.split) * int(rb.frame_stride)
+        parsed = parse_settings(cfg)
+        splits = list(dict.fromkeys(["val", rb.split]))
+        strides = {split: records_stride(parsed, split) * _subsample(rb, split) for split in splits}
         seeds = [int(s) for s in cfg.seeds]
         self.say(
             "plan",
             f"{len(conds)} conditions ({sum(c.clean for c in conds)} corruptions, severities 0-4) x "
-            f"{len(seeds)} seeds x {len(chosen)} settings; {rb.split} split, frame stride {stride}",
+            f"{len(seeds)} seeds x {len(chosen)} settings; {rb.split} split, frame stride "
+            f"{strides[rb.split]}; condition θ on val, frame stride {strides['val']}",
         )
         inputs = self.inputs
         streams = [
-            s for seed in seeds for c in conds for s in condition_streams(c, seed, cfg.modalities, rb.split)
+            s
+            for seed in seeds
+            for c in conds
+            for split in splits
+            for s in condition_streams(c, seed, cfg.modalities, split, _subsample(rb, split))
         ]
         streams += [s for seed in seeds for s in _extra_streams(cfg, seed)]
         workers = int(rb.workers)
         artifacts = corrupted_records(
             cfg, streams, inputs, lambda fn, tasks: self.in_workers("records", fn, tasks, workers, "streams")
         )
-        return Built(conds, chosen, inputs, artifacts, stride)
+        return Built(conds, chosen, inputs, artifacts, strides)
 
     def evaluate(self, built: Built) -> Evaluated:
         cfg, rb = self.cfg, self.cfg.robustness
@@ -247,7 +271,13 @@ class RobustnessStudy(FolderStudy):
         rows, sequences, choice, views, conflicts, keep = [], [], [], [], {}, {}
         for seed in self.progress("evaluate", seeds, "seeds"):
             seed_rows, seed_sequences, seed_choice, seed_conflicts, view_rows = _evaluate_seed(
-                cfg, built.inputs[seed], built.conditions, built.artifacts, built.settings, built.stride, keep
+                cfg,
+                built.inputs[seed],
+                built.conditions,
+                built.artifacts,
+                built.settings,
+                built.strides,
+                keep,
             )
             rows += seed_rows
             sequences += seed_sequences
@@ -257,14 +287,17 @@ class RobustnessStudy(FolderStudy):
                 conflicts[key] = np.concatenate([conflicts.get(key, np.empty(0)), c])
         seed_rows = pd.DataFrame(rows)
         frames = len(next(iter(keep.values()))[0].frame)
+        val_frames = len(paired_views(built.inputs[seeds[0]].clean["val"], {}, built.strides["val"]).frame)
         view = rb.extra_view
         about = {
             "data": f"{dataset_kind(cfg)} ({cfg.data.root})",
             "seeds": ", ".join(map(str, seeds)),
-            "frames": f"{rb.split} split, frame stride {built.stride} ({frames} paired frames per condition "
-            "and seed)",
-            "θ_cls": "calibrated per seed and setting on the clean val split, applied unchanged under every "
-            "corruption",
+            "frames": f"{rb.split} split, frame stride {built.strides[rb.split]} ({frames} paired frames per "
+            "condition and seed)",
+            "θ_cls": "calibrated per seed and setting on the clean val split (every frame), applied "
+            "unchanged under every corruption; second arm (condition θ): calibrated on the val split under "
+            f"the same condition, frame stride {built.strides['val']} ({val_frames} paired frames per "
+            "condition and seed; the N-view section calibrates on these frames too)",
             "extra view": f"the {view.modality} detector on {view.corruption} severity {view.severity} "
             f"({view.name})",
         }
