@@ -45,7 +45,8 @@ def test_the_detect_track_study_trains_trackers_once_and_writes_its_report(detec
     for ext in ("md", "tex"):
         assert (out / "tables" / f"detect_track.{ext}").is_file()
     assert len(list((out / "figures").glob("signals_*.png"))) == 6
-    assert "## Which explanation the numbers support" in (out / "findings.md").read_text()
+    text = (out / "findings.md").read_text()
+    assert "## Which explanation the numbers support" in text and "## Calibration support" in text
     diff = pd.read_csv(out / "tables" / "differences.csv")
     assert {"data", "configuration", "arm_a", "arm_b", "mean", "ci_lo", "ci_hi", "q", "verdict"} <= set(diff)
     assert "detect-track vs detect" in set(diff.family)

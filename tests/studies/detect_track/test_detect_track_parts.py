@@ -19,7 +19,13 @@ from uavfuse.studies.detect_track.evaluate import (
     permissive,
     run_metrics,
 )
-from uavfuse.studies.detect_track.report import conclusion, detect_track_table, findings, tidy_rows
+from uavfuse.studies.detect_track.report import (
+    calibration_section,
+    conclusion,
+    detect_track_table,
+    findings,
+    tidy_rows,
+)
 from uavfuse.switching.switcher import Thresholds
 
 
@@ -213,3 +219,33 @@ def test_unmeasured_sections_say_so():
     text = findings(table, families, STATS, {})
     assert "- Explanation 2: not measured (needs both data sets" in text
     assert "changes Acc too little" not in text and "favour" not in text
+
+
+def test_calibration_support_flags_thresholds_from_fewer_than_30_started_tracks():
+    thresholds = pd.DataFrame(
+        [
+            {
+                "seed": s,
+                "data": d,
+                "method": m,
+                "configuration": "detect_track_peak",
+                "n_started": n,
+                "n_maintained": 5 * n,
+            }
+            for s in (0, 1)
+            for d, n in (("default", 12 + s), ("reappearance", 45 + s))
+            for m in ("ir", "dbf")
+        ]
+    )
+    lines = calibration_section(thresholds)
+    assert lines[0] == "## Calibration support (val frames behind each threshold)"
+    assert (
+        "- default: started tracks 12–13, maintained frames 60–65; below 30 started in 4 of 4 (seed, "
+        "configuration, method) cells (detect_track_peak/DBF, detect_track_peak/IR)." in lines
+    )
+    assert (
+        "- reappearance: started tracks 45–46, maintained frames 225–230; at least 30 started in every cell."
+        in lines
+    )
+    text = findings(*differences(_per_sequence(0.0, 0.0), ["dbf"], STATS), STATS, {}, thresholds)
+    assert "## Calibration support" in text and calibration_section(pd.DataFrame()) == []

@@ -9,12 +9,13 @@ mIoU, the TRACK share and switches per 100 frames per method.
 success (IoU ≥ 1e-5) against failure (IoU = 0) among frames with a box, DETECT (top) against TRACK
 (bottom), one figure per tracking configuration and method.
 
-**Findings** (:func:`findings`): every sentence a contrast of :mod:`uavfuse.studies.detect_track.differences`
-with its interval and verdict. The two explanations the study offers for detect-track not helping: (1)
-drift a peak-picked score cannot see — supported where ``detect_track_verify − detect_track_peak`` is
-*better*; (2) too few absence–reappearance events — supported where detect-track's gain over ``detect``
-on ``reappearance`` − its gain on ``default`` is *better*. An explanation without a *better* contrast has
-no support; the text says how its contrasts split over the verdicts and claims nothing else.
+**Findings** (:func:`findings`): how many val frames the thresholds come from, then every sentence a
+contrast of :mod:`uavfuse.studies.detect_track.differences` with its interval and verdict. The two
+explanations the study offers for detect-track not helping: (1) drift a peak-picked score cannot see —
+supported where ``detect_track_verify − detect_track_peak`` is *better*; (2) too few absence–reappearance
+events — supported where detect-track's gain over ``detect`` on ``reappearance`` − its gain on ``default``
+is *better*. An explanation without a *better* contrast has no support; the text says how its contrasts
+split over the verdicts and claims nothing else.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ from uavfuse.studies.detect_track.differences import FAMILIES
 METRICS = ("acc", "miou", "track_share", "switches_per_100")
 KEYS = ["configuration", "data", "method", "split", "metric"]
 COLUMNS = [*KEYS, "mean", "std", "n"]
+MIN_STARTED = 30  # started tracks a DETECT-branch threshold (a 95th percentile) needs to be read at all
 
 
 def _name(method: str) -> str:
@@ -154,11 +156,41 @@ def conclusion(e1: pd.DataFrame, e2: pd.DataFrame) -> str:
     return f"- Neither explanation has support: no contrast is *better* ({_support(both)} contrasts)."
 
 
+def calibration_section(thresholds: pd.DataFrame) -> list[str]:
+    """How many val frames each data set's switching thresholds come from (``thresholds.csv`` rows: ``data,
+    configuration, method, n_started, n_maintained`` per seed): the range over seeds, configurations and
+    methods, and the cells below :data:`MIN_STARTED` started tracks, whose DETECT-branch thresholds are
+    95th percentiles of too few values to trust."""
+    if thresholds.empty:
+        return []
+    lines = ["## Calibration support (val frames behind each threshold)", ""]
+    for data, rows in thresholds.groupby("data", sort=False):
+        few = rows[rows.n_started < MIN_STARTED]
+        cells = sorted({f"{r.configuration}/{_name(r.method)}" for r in few.itertuples()})
+        state = (
+            f"below {MIN_STARTED} started in {len(few)} of {len(rows)} (seed, configuration, method) cells "
+            f"({', '.join(cells)})"
+            if len(few)
+            else f"at least {MIN_STARTED} started in every cell"
+        )
+        lines.append(
+            f"- {data}: started tracks {rows.n_started.min()}–{rows.n_started.max()}, maintained frames "
+            f"{rows.n_maintained.min()}–{rows.n_maintained.max()}; {state}."
+        )
+    return [*lines, ""]
+
+
 def findings(
-    diff: pd.DataFrame, families: Mapping[str, Family], stats: StatsConfig, about: Mapping[str, str]
+    diff: pd.DataFrame,
+    families: Mapping[str, Family],
+    stats: StatsConfig,
+    about: Mapping[str, str],
+    thresholds: pd.DataFrame | None = None,
 ) -> str:
-    """``findings.md`` from the contrasts (:mod:`uavfuse.studies.detect_track.differences`; module docs)."""
+    """``findings.md`` from the contrasts (:mod:`uavfuse.studies.detect_track.differences`; module docs) and
+    the calibration counts of ``thresholds`` (:func:`calibration_section`)."""
     parts = ["# Detect-track: findings", "", *(f"- {k}: {v}" for k, v in about.items()), ""]
+    parts += calibration_section(pd.DataFrame() if thresholds is None else thresholds)
     parts += [
         "Every statement below is a contrast in test Acc with its interval and verdict "
         "(`tables/differences.csv`); each section is one family.",

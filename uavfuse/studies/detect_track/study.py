@@ -339,9 +339,8 @@ class DetectTrackStudy(FolderStudy):
         thresholds calibrated on default val) in the study's manifest."""
         results = evaluated.results
         write_table(report.detect_track_table(report.tidy_rows(evaluated.rows)), folder / "tables")
-        pd.DataFrame([t for res in results for t in res["thresholds"]]).to_csv(
-            folder / "tables" / "thresholds.csv", index=False
-        )
+        thresholds = pd.DataFrame([t for res in results for t in res["thresholds"]])
+        thresholds.to_csv(folder / "tables" / "thresholds.csv", index=False)
         pd.DataFrame([s for res in results for s in res["sensitivity"]]).to_csv(
             folder / "tables" / "sensitivity.csv", index=False
         )
@@ -354,10 +353,10 @@ class DetectTrackStudy(FolderStudy):
         evaluated.differences.to_csv(folder / "tables" / "differences.csv", index=False)
         evaluated.per_sequence.to_csv(folder / "per_sequence.csv", index=False)
         stats = stats_config(self.cfg.stats)
-        text = report.findings(evaluated.differences, evaluated.families, stats, evaluated.about)
+        text = report.findings(evaluated.differences, evaluated.families, stats, evaluated.about, thresholds)
         (folder / "findings.md").write_text(text, encoding="utf-8")
         for seed in self.seeds:
-            thresholds = [
+            calibrated = [
                 {k: v for k, v in t.items() if k not in ("seed", "data", "n_started", "n_maintained")}
                 for res in results
                 for t in res["thresholds"]
@@ -365,5 +364,5 @@ class DetectTrackStudy(FolderStudy):
             ]
             trackers = {m: evaluated.streams[seed][m]["trackers"] for m in FUSION_ORDER}
             write_detect_track(
-                self.cfg.paths.artifacts, self.cfg.study, seed, trackers, self.detectors[seed], thresholds
+                self.cfg.paths.artifacts, self.cfg.study, seed, trackers, self.detectors[seed], calibrated
             )
