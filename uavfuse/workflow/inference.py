@@ -11,7 +11,10 @@ FPS (val, test) reads.
 Under a corruption (``degradation``, :class:`uavfuse.degrade.Degradation`, evaluation only) the
 detector is shown the corrupted frames, and the key's config gains the degradation; one that does not
 touch this stream (another modality's, or severity 0) is the clean records' key, so nothing is
-computed twice.
+computed twice. A temporal one (dropout, offset) only changes which frame the detector is shown, so where
+the clean records hold every frame (record frame stride 1) its records are read off them
+(:func:`uavfuse.records.shown.shown_records`, exact; meta ``shown_from``: the clean records' key) instead of
+running the detector again.
 
 Artifact key: stage ``records``, config = the dataset's content fingerprint, modality, input size, frame
 stride, split and confidence threshold (and the degradation, if any); upstream = the weights artifact.
@@ -35,7 +38,8 @@ from uavfuse.degrade import Degradation
 from uavfuse.detector import resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.records.inference import predict_split
-from uavfuse.records.schema import RECORDS_FILE, write_records
+from uavfuse.records.schema import RECORDS_FILE, read_records, write_records
+from uavfuse.records.shown import shown_records
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore
 from uavfuse.workflow.networks import load_stage_model
 from uavfuse.workflow.training import Settings, parse_settings
@@ -85,7 +89,8 @@ def infer_stream(
     """Records of ``modality`` on ``split`` from the detector in ``weights`` (an evidential-stage artifact),
     built once per (config, weights) and reused; ``degradation`` and ``subsample`` as in
     :func:`records_config`, ``progress`` False prints no console lines. Payload ``records.parquet``; meta
-    ``result``: ``modality``, ``split``, ``frames``, ``weights_stage``, ``seconds``, ``frames_per_s``."""
+    ``result``: ``modality``, ``split``, ``frames``, ``weights_stage``, ``seconds``, ``frames_per_s``,
+    ``shown_from``."""
     settings = parse_settings(cfg)
     config = records_config(settings, modality, split, degradation, subsample)
     source = degradation.frames if "degradation" in config else clean_frames
@@ -97,23 +102,32 @@ def infer_stream(
         )
 
     seed = weights.meta["config"].get("seed")  # the stream's, for the console lines
+    label = modality if seed is None else f"{modality} seed {seed}"
+    shown_from = None
+    if "degradation" in config and not degradation.per_frame and records_stride(settings, split) == 1:
+        shown_from = infer_stream(settings, modality, split, weights, store, progress=progress)
 
-    def build(workdir: Path) -> dict[str, Any]:
-        started = time.perf_counter()
-        dataset = AntiUAVDataset(Path(settings.data.root).expanduser(), split)
-        records = predict_split(
+    def records_of():
+        if shown_from is not None:  # the clean records re-indexed by the frame maps: exact
+            path = shown_from.path / RECORDS_FILE
+            return shown_records(read_records(path), degradation, modality, config["frame_stride"], path)
+        return predict_split(
             load_stage_model(weights),
-            dataset,
+            AntiUAVDataset(Path(settings.data.root).expanduser(), split),
             modality,
             img_size=tuple(config["img_size"]),
             frame_stride=config["frame_stride"],
             batch_size=settings.trainer.infer_batch_size,
             conf_thres=config["conf_thres"],
             device=resolve_device(settings.trainer.accelerator),
-            label=modality if seed is None else f"{modality} seed {seed}",
+            label=label,
             source=source,
             progress=progress,
         )
+
+    def build(workdir: Path) -> dict[str, Any]:
+        started = time.perf_counter()
+        records = records_of()
         write_records(records, workdir / RECORDS_FILE)
         seconds = time.perf_counter() - started
         return {
@@ -123,6 +137,7 @@ def infer_stream(
             "weights_stage": weights.stage,
             "seconds": seconds,
             "frames_per_s": len(records) / seconds if seconds > 0 else None,
+            "shown_from": None if shown_from is None else shown_from.key,
         }
 
     artifact, _ = store.get_or_build(RECORDS_STAGE, config, build, upstream={"weights": weights.key})

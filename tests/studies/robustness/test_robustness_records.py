@@ -16,7 +16,7 @@ from uavfuse.degrade import LOST, Degradation, frame_maps
 from uavfuse.evaluation import evaluate_records
 from uavfuse.fusion.methods import stream_conflict
 from uavfuse.records.inference import predict_split
-from uavfuse.records.schema import read_records
+from uavfuse.records.schema import read_records, validate_records
 from uavfuse.studies.robustness.conditions import Condition
 from uavfuse.studies.robustness.records import paired_views
 from uavfuse.workflow.artifacts import ArtifactStore
@@ -99,6 +99,24 @@ def test_a_corruption_gets_records_of_its_own_keyed_by_it(setup):
     pd.testing.assert_frame_equal(
         strided.reset_index(drop=True), rec[rec.frame % 3 == 0].reset_index(drop=True)
     )
+
+
+@pytest.mark.parametrize(
+    ("modality", "degradation"),
+    [
+        ("visible", Degradation("both", "offset", 4, 0)),
+        ("infrared", Degradation("infrared", "dropout", 4, 3)),
+    ],
+)
+def test_a_temporal_corruptions_records_are_read_off_the_clean_ones_as_the_detector_gives_them(
+    setup, modality, degradation
+):
+    art, rec = records(setup, modality, degradation=degradation)
+    assert art.meta["result"]["shown_from"] == records(setup, modality)[0].key  # no detector run
+    run = validate_records(predict(setup, modality, degradation.frames), "detector run")
+    pd.testing.assert_frame_equal(rec, run, check_exact=False, rtol=0, atol=1e-6)
+    strided = records(setup, modality, degradation=degradation, subsample=3)[1]
+    pd.testing.assert_frame_equal(strided, rec[rec.frame % 3 == 0].reset_index(drop=True))
 
 
 def lost_frames(dataset, seed, modality="infrared"):
