@@ -11,8 +11,11 @@ the test split for ``acc``, ``ap50`` and ``miou``:
 - each other logged λ of DBF and DBF-doc against λ = 1, at the selection's encoding;
 - each method under another logged encoding against the vacuous one, at its selected λ.
 
-``mean`` = a − b; the interval, p, q and verdict come from :mod:`uavfuse.evaluation.statistics`, the whole
-table being one family. ``per_sequence.csv`` (tidy: ``split, method, lambda, encoding, seed, sequence,
+``mean`` = a − b; the interval, p, q and verdict come from :mod:`uavfuse.evaluation.statistics`. Two
+families, each with its own correction (column ``family``): ``headline``, the study's claim stated before
+the data are read — :data:`HEADLINE_METHOD` (DBF) against the better single stream on ``acc``, ``ap50``
+and ``miou``, under both rules (m = 6) — and ``main``, every other row (the other fused methods, λ and
+encodings: exploratory). ``per_sequence.csv`` (tidy: ``split, method, lambda, encoding, seed, sequence,
 metric, value``; metrics ``acc``, ``miou`` and ``present_frames``, so a split's Acc is the mean of ``acc``
 over sequences and its mIoU Σ miou·present_frames / Σ present_frames) lets any tool recompute the
 intervals of Acc and mIoU.
@@ -48,6 +51,12 @@ METRICS = ("acc", "ap50", "miou")
 COMMON = tuple(f"common_{m}" for m in METRICS)  # the same metrics with every method on either modality's GT
 SPLIT = "test"
 CHOICE_SPLIT = "val"
+HEADLINE_METHOD = "dbf"
+FAMILIES = ("headline", "main")
+FAMILY_TITLES = {
+    "headline": "the study's claim, DBF against the better single stream on every metric and rule",
+    "main": "every other comparison (other fused methods, λ, encodings)",
+}
 PER_SEQUENCE_COLUMNS = ["split", "method", "lambda", "encoding", "seed", "sequence", "metric", "value"]
 DIFFERENCE_COLUMNS = [
     "family",
@@ -198,20 +207,20 @@ def better_single(metrics: pd.DataFrame, encoding: str, lam: str, metric: str) -
 
 
 def _planned(study: StudyRuns, selection, arms) -> list[tuple[str, str, ArmKey, ArmKey]]:
-    """(family label, metric, a, b) of every row (module docs), in table order."""
+    """(comparison label, metric, a, b) of every row (module docs), in table order."""
     enc, theta = selection.encoding, selection.theta_cls
     one = canonical("lambda", 1.0)
     metrics = study.metrics[study.metrics["theta_cls"] == theta]
     rows = []
     fused = [m for m in ordered_methods(list(selection.lambdas)) if m not in STREAM_METHODS]
-    for family, names in (("fused vs better single", METRICS), ("fused vs better single, common GT", COMMON)):
+    for label, names in (("fused vs better single", METRICS), ("fused vs better single, common GT", COMMON)):
         for metric in names:
             lam = selection.lambdas.get("ir", selection.lambdas.get("rgb", one))
             single = better_single(metrics, enc, lam, metric)
             if single is None:
                 continue
             b = ArmKey(single, selection.lambdas[single], enc)
-            rows += [(family, metric, ArmKey(m, selection.lambdas[m], enc), b) for m in fused]
+            rows += [(label, metric, ArmKey(m, selection.lambdas[m], enc), b) for m in fused]
     lams = sorted({k.lam for k in arms if k.encoding == enc}, key=float)
     for metric in METRICS:
         for method in ordered_methods(list({k.method for k in arms})):
@@ -233,14 +242,21 @@ def _planned(study: StudyRuns, selection, arms) -> list[tuple[str, str, ArmKey, 
     return rows
 
 
+def family_of(comparison: str, a: ArmKey) -> str:
+    """The family of a row (module docs): ``headline`` or ``main``."""
+    headline = comparison.startswith("fused vs better single") and a.method == HEADLINE_METHOD
+    return FAMILIES[0] if headline else FAMILIES[1]
+
+
 @dataclass(frozen=True)
 class Differences:
-    """The differences table (all rows, one family), the per-sequence rows and the family's facts."""
+    """The differences table, the per-sequence rows and each family's facts (name → Family; none when
+    nothing could be compared)."""
 
     table: Table
     rows: pd.DataFrame
     per_sequence: pd.DataFrame
-    family: Family | None
+    families: dict[str, Family]
 
 
 def _name(key: ArmKey) -> str:
@@ -261,11 +277,11 @@ def differences(study: StudyRuns, selection, config: StatsConfig) -> Differences
     if not sequence_tables[SPLIT]:
         empty = pd.DataFrame(columns=DIFFERENCE_COLUMNS)
         note = "no eval run has per-sequence numbers (tables/per_sequence_test.csv): rerun the evaluations"
-        return Differences(unavailable("differences", title, note), empty, per_sequence, None)
+        return Differences(unavailable("differences", title, note), empty, per_sequence, {})
     candidates = _tables(study, arms, f"tables/candidates_{SPLIT}.csv", CANDIDATE_COLUMNS)
     builder = _ArmBuilder(arms, sequence_tables[SPLIT], candidates)
     planned, contrasts = [], []
-    for family, metric, a, b in _planned(study, selection, arms):
+    for comparison, metric, a, b in _planned(study, selection, arms):
         seeds = tuple(
             s
             for s in sorted(set(arms.get(a, {})) & set(arms.get(b, {})))
@@ -273,36 +289,39 @@ def differences(study: StudyRuns, selection, config: StatsConfig) -> Differences
         )
         if not seeds:
             continue
-        planned.append((family, metric, a, b))
+        planned.append((family_of(comparison, a), comparison, metric, a, b))
         contrasts.append([(1.0, builder.arm(a, metric, seeds)), (-1.0, builder.arm(b, metric, seeds))])
-    result = compare(contrasts, config)
-    head = pd.DataFrame(
-        [
-            {
-                "family": "main",
-                "comparison": family,
-                "split": SPLIT,
-                "metric": metric,
-                "arm_a": a.label,
-                "arm_b": b.label,
-            }
-            for family, metric, a, b in planned
-        ]
-    )
-    rows = (
-        pd.concat([head, result.table], axis=1)[DIFFERENCE_COLUMNS]
-        if planned
-        else pd.DataFrame(columns=DIFFERENCE_COLUMNS)
-    )
-    return Differences(_table(rows, planned, result, config), rows, per_sequence, result)
+    ordered, parts, families = [], [], {}
+    for name in FAMILIES:
+        rows = [(i, row) for i, row in enumerate(planned) if row[0] == name]
+        if not rows:
+            continue
+        families[name] = compare([contrasts[i] for i, _ in rows], config)
+        head = pd.DataFrame(
+            [
+                {
+                    "family": family,
+                    "comparison": comparison,
+                    "split": SPLIT,
+                    "metric": metric,
+                    "arm_a": a.label,
+                    "arm_b": b.label,
+                }
+                for _, (family, comparison, metric, a, b) in rows
+            ]
+        )
+        parts.append(pd.concat([head, families[name].table], axis=1)[DIFFERENCE_COLUMNS])
+        ordered += [row for _, row in rows]
+    table = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=DIFFERENCE_COLUMNS)
+    return Differences(_table(table, ordered, families, config), table, per_sequence, families)
 
 
-def _table(rows: pd.DataFrame, planned, family: Family, config: StatsConfig) -> Table:
-    body = []
-    for (kind, metric, a, b), r in zip(planned, rows.to_dict("records"), strict=True):
+def _table(rows: pd.DataFrame, planned, families: Mapping[str, Family], config: StatsConfig) -> Table:
+    bodies: dict[str, list] = {name: [] for name in families}
+    for (name, kind, metric, a, b), r in zip(planned, rows.to_dict("records"), strict=True):
         label = f"{_name(a)} {a.lam}/{a.encoding} − {_name(b)} {b.lam}/{b.encoding}"
         interval = f"{r['mean']:+.4f} [{r['ci_lo']:+.4f}, {r['ci_hi']:+.4f}]"
-        body.append(
+        bodies[name].append(
             (
                 Text(kind),
                 Text(metric),
@@ -312,13 +331,16 @@ def _table(rows: pd.DataFrame, planned, family: Family, config: StatsConfig) -> 
                 Text(r["verdict"]),
             )
         )
+    blocks = [Block(tuple(bodies[n]), f"{n}: {FAMILY_TITLES[n]} (m = {f.m})") for n, f in families.items()]
+    schemes = " ".join(scheme(config, family, f"{name} comparisons") for name, family in families.items())
     return Table(
         key="differences",
         title="Paired differences a − b with intervals and corrected verdicts",
         caption=(
             "Test split; arms method λ/encoding, each scored under its own rule as in Table 1, or, in the "
             "rows marked common GT, every arm on the common ground truth (either modality's labels); the "
-            f"better single stream chosen per metric on val. {scheme(config, family)} {RESAMPLING_NOTE}"
+            "better single stream chosen per metric on val. Two families (blocks), each corrected on its "
+            f"own: {schemes} {RESAMPLING_NOTE}"
         ),
         tidy=rows,
         columns=(
@@ -329,23 +351,20 @@ def _table(rows: pd.DataFrame, planned, family: Family, config: StatsConfig) -> 
             Column("q", "$q$"),
             Column("Verdict", "Verdict", "l"),
         ),
-        blocks=(Block(tuple(body)),),
+        blocks=tuple(blocks),
     )
 
 
-def summary_lines(diff: Differences, method: str = "dbf") -> list[str]:
-    """The headline: ``method`` against the better single stream on each metric (Table 1's rules, then the
-    common ground truth), one sentence each."""
-    rows = diff.rows[
-        diff.rows.comparison.str.startswith("fused vs better single")
-        & diff.rows.arm_a.str.startswith(f"{method}/")
-    ]
+def summary_lines(diff: Differences) -> list[str]:
+    """The headline family: DBF against the better single stream on each metric (Table 1's rules, then the
+    common ground truth), one sentence each, with its interval and corrected verdict."""
+    rows = diff.rows[diff.rows.family == FAMILIES[0]]
     lines = []
     for r in rows.to_dict("records"):
         single = DISPLAY.get(r["arm_b"].split("/")[0], r["arm_b"])
         metric = r["metric"].removeprefix("common_")
         truth = ", common GT" if metric != r["metric"] else ""
-        name = DISPLAY.get(method, method)
+        name = DISPLAY.get(HEADLINE_METHOD, HEADLINE_METHOD)
         lines.append(
             describe(f"{name} − {single} (the better single stream on val), test {metric}{truth}", r, 4)
         )
