@@ -208,10 +208,12 @@ class RobustnessConfig:
     DBF-doc), θ_cls calibrated on clean val and, as a second arm, on the val split under the same condition
     (every ``val_frame_stride``-th val record frame, the frames the N-view section calibrates on too);
     ``extra_view`` and ``view_methods`` its N-view section;
-    ``workers`` processes run the corrupted streams' inference side by side; the report goes to ``out``."""
+    ``workers`` processes run the corrupted streams' inference side by side; the report goes to ``out``.
+    ``frame_stride`` 5 reads 509 paired frames per condition and seed on the demo's 60 test sequences (at
+    least 452: one flipped frame moves Acc by 0.002)."""
 
     split: str = "test"
-    frame_stride: int = 12
+    frame_stride: int = 5
     val_frame_stride: int = 4
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     encodings: list[str] = field(default_factory=lambda: ["vacuous", "objectness"])

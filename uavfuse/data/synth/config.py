@@ -38,11 +38,12 @@ def _pair(lo: float, hi: float):
 
 @dataclass
 class SplitSizes:
-    """Number of sequences per split."""
+    """Number of sequences per split (test: 60, enough sequences for the demo's headline to be decided by
+    a paired interval; test costs inference only)."""
 
     train: int = 40
     val: int = 12
-    test: int = 30
+    test: int = 60
 
 
 @dataclass
