@@ -7,7 +7,7 @@ normalises the batch on its device (:func:`normalise_images`: ``(x / 255 − mea
 ImageNet statistics, float32), as the reference YOLOv5 does: uint8 batches are a quarter of the bytes
 to collate, pass between processes and copy to a GPU.
 
-Batch format (``iter_split_batches`` and the validation loader): a dict with
+Batch format (``iter_split_batches``, ``iter_split_views`` and the validation loader): a dict with
 ``images`` uint8 [B, 3, H', W'] and ``meta``, a dict of per-image columns:
 
 - ``sequence``: list[str] of sequence names; ``frame``: int64[B] paired frame index;
@@ -26,6 +26,7 @@ bookkeeping stays on the host in float64.
 from __future__ import annotations
 
 import collections.abc
+import itertools
 from collections.abc import Callable, Iterable, Iterator
 from numbers import Integral
 
@@ -44,6 +45,7 @@ __all__ = [
     "IMAGENET_MEAN",
     "IMAGENET_STD",
     "iter_split_batches",
+    "iter_split_views",
     "normalise_images",
     "resolve_img_size",
     "to_image_tensor",
@@ -61,15 +63,19 @@ _OFFSET = torch.tensor(np.asarray(IMAGENET_MEAN) / np.asarray(IMAGENET_STD), dty
 ]
 
 
-FrameSource = Callable[[Sequence, str, int], Iterable[np.ndarray | None]]
-"""(sequence, modality, k) → that modality's frames ``0, k, 2k, … < seq.num_frames`` as its detector is
-shown them (H×W×3 uint8 RGB, None where the stream delivers no frame); e.g.
+FrameSource = Callable[..., Iterable[np.ndarray | None]]
+"""``(sequence, modality, k, decoded=None)`` → that modality's frames ``0, k, 2k, … < seq.num_frames`` as
+its detector is shown them (H×W×3 uint8 RGB, None where the stream delivers no frame); ``decoded``, when
+given, iterates the recorded frames ``0, k, 2k, …`` already decoded (shared by several views of one
+stream), which a source that transforms each recorded frame uses instead of decoding them again; e.g.
 ``uavfuse.degrade.Degradation.frames``."""
 
 
-def clean_frames(seq: Sequence, modality: str, frame_stride: int) -> Iterator[np.ndarray]:
+def clean_frames(
+    seq: Sequence, modality: str, frame_stride: int, decoded: Iterator[np.ndarray] | None = None
+) -> Iterator[np.ndarray]:
     """The :data:`FrameSource` of the recorded frames themselves."""
-    return seq.frames(modality, 0, seq.num_frames, frame_stride)
+    return seq.frames(modality, 0, seq.num_frames, frame_stride) if decoded is None else decoded
 
 
 def resolve_img_size(modality: str, img_size: tuple[int, int] | list[int] | None) -> tuple[int, int]:
@@ -132,11 +138,34 @@ def iter_split_batches(
     source: FrameSource = clean_frames,
 ) -> Iterator[dict]:
     """Yield batches (format: module doc) of every sequence's frames ``0, k, 2k, ... < seq.num_frames``
-    as ``source`` shows them (default: the recorded frames).
+    as ``source`` shows them (default: the recorded frames): :func:`iter_split_views` of one view."""
+    for (batch,) in iter_split_views(
+        dataset,
+        modality,
+        img_size=img_size,
+        batch_size=batch_size,
+        frame_stride=frame_stride,
+        sources=[source],
+    ):
+        yield batch
+
+
+def iter_split_views(
+    dataset: AntiUAVDataset,
+    modality: str,
+    *,
+    img_size: tuple[int, int],
+    batch_size: int,
+    frame_stride: int,
+    sources: collections.abc.Sequence[FrameSource],
+) -> Iterator[list[dict]]:
+    """Yield, per batch of frames, one batch (format: module doc) per source: every sequence's frames
+    ``0, k, 2k, ... < seq.num_frames`` as each source shows them, the recorded frames decoded once for
+    all of them (each source's ``decoded``).
 
     Sequences in dataset order, frames ascending, each exactly once; each video is decoded sequentially
-    (``seq.frames``) and at most one batch of frames is held, so memory does not grow with sequence
-    length. Batches are filled across sequence boundaries (only the last one may be short); use
+    (``seq.frames``) and at most one batch of frames per source is held, so memory does not grow with
+    sequence length. Batches are filled across sequence boundaries (only the last one may be short); use
     ``meta["sequence"]`` to split per sequence. Raises DatasetError if a stream yields fewer frames than
     its header promised.
     """
@@ -144,34 +173,42 @@ def iter_split_batches(
     height, width = resolve_img_size(modality, img_size)
     if isinstance(batch_size, bool) or batch_size < 1:
         raise ConfigError(f"batch_size must be >= 1, got {batch_size!r}")
-    buffer = np.empty((batch_size, height, width, 3), dtype=np.uint8)
-    rows: list[tuple] = []
+    buffers = [np.empty((batch_size, height, width, 3), dtype=np.uint8) for _ in sources]
+    rows: list[list[tuple]] = [[] for _ in sources]
 
-    def flush() -> dict:
-        batch = frame_batch(buffer[: len(rows)], rows)
-        rows.clear()
-        return batch
+    def flush() -> list[dict]:
+        batches = [frame_batch(buffer[: len(r)], r) for buffer, r in zip(buffers, rows, strict=True)]
+        for r in rows:
+            r.clear()
+        return batches
 
     for seq in dataset:
         track = seq.track(modality)
         wanted = sampled_frames(seq.num_frames, frame_stride)
+        copies = itertools.tee(clean_frames(seq, modality, frame_stride), len(sources))
+        shown = [
+            source(seq, modality, frame_stride, copy) for source, copy in zip(sources, copies, strict=True)
+        ]
         decoded = 0
-        for t, frame in zip(wanted, source(seq, modality, frame_stride), strict=False):
-            if frame is None:  # no frame arrived: a blank input, flagged, in the recorded frame's geometry
-                size = track.frame_size
-                _, ratio, pad, _ = letterbox_geometry(size, (height, width))
-                buffer[len(rows)] = 0
-            else:
-                size = frame.shape[1::-1]
-                buffer[len(rows)], ratio, pad = letterbox(frame, (height, width), auto=False)
-            rows.append((seq.name, t, size, ratio, pad, track.exist[t], track.boxes[t], frame is None))
+        for t, frames in zip(wanted, zip(*shown, strict=False), strict=False):
+            for buffer, r, frame in zip(buffers, rows, frames, strict=True):
+                if (
+                    frame is None
+                ):  # no frame arrived: a blank input, flagged, in the recorded frame's geometry
+                    size = track.frame_size
+                    _, ratio, pad, _ = letterbox_geometry(size, (height, width))
+                    buffer[len(r)] = 0
+                else:
+                    size = frame.shape[1::-1]
+                    buffer[len(r)], ratio, pad = letterbox(frame, (height, width), auto=False)
+                r.append((seq.name, t, size, ratio, pad, track.exist[t], track.boxes[t], frame is None))
             decoded += 1
-            if len(rows) == batch_size:
+            if len(rows[0]) == batch_size:
                 yield flush()
         if decoded != wanted.size:
             raise DatasetError(
                 f"{track.stream.path}: yielded {decoded} of the {wanted.size} frames expected "
                 f"(stride {frame_stride}, {seq.num_frames} paired frames)"
             )
-    if rows:
+    if rows[0]:
         yield flush()

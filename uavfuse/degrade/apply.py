@@ -133,16 +133,21 @@ class Degradation:
         """What a records artifact made under this degradation depends on (with the clean key)."""
         return {"scope": self.scope, "name": self.name, "severity": self.severity, "seed": self.seed}
 
-    def frames(self, seq: Any, modality: str, frame_stride: int) -> Iterator[np.ndarray | None]:
+    def frames(
+        self, seq: Any, modality: str, frame_stride: int, decoded: Iterator[np.ndarray] | None = None
+    ) -> Iterator[np.ndarray | None]:
         """The frames ``0, k, 2k, … < seq.num_frames`` (k = ``frame_stride``) of ``modality`` of ``seq`` (a
-        :class:`uavfuse.data.dataset.Sequence`) as shown under this degradation (None: lost)."""
+        :class:`uavfuse.data.dataset.Sequence`) as shown under this degradation (None: lost); a per-frame
+        corruption (or one that does not touch ``modality``) reads the recorded frames from ``decoded``
+        when given (the frames ``0, k, 2k, …``, already decoded); a temporal one decodes every frame
+        itself."""
         n = seq.num_frames
+        sampled = seq.frames(modality, 0, n, frame_stride) if decoded is None else decoded
         if not self.touches(modality):
-            yield from seq.frames(modality, 0, n, frame_stride)
+            yield from sampled
             return
         boxes = seq.track(modality).boxes[:n]
         if self.per_frame:  # only the sampled frames are decoded; frame t's randomness is its own
-            sampled = seq.frames(modality, 0, n, frame_stride)
             yield from _corrupt_each(
                 sampled,
                 range(0, n, frame_stride),

@@ -14,6 +14,7 @@ interactive process).
 
 from __future__ import annotations
 
+import collections.abc
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -22,7 +23,7 @@ import torch
 from uavfuse.console import Progress
 from uavfuse.data.dataset import AntiUAVDataset
 from uavfuse.data.sampling import sampled_frames
-from uavfuse.data.stream import FrameSource, clean_frames, iter_split_batches, normalise_images
+from uavfuse.data.stream import FrameSource, clean_frames, iter_split_views, normalise_images
 from uavfuse.detector import inference_copy, select_frames
 from uavfuse.records.schema import ATTRIBUTES, BOX_COLUMNS, GT_COLUMNS, VAR_COLUMNS
 
@@ -99,31 +100,68 @@ def predict_split(
     """Records (schema of :mod:`uavfuse.records.schema`, not yet validated) of every streamed frame
     of ``source`` (module docs); ``label`` names the stream in the console lines (default: ``modality``),
     ``progress`` False prints none."""
+    (records,) = predict_views(
+        model,
+        dataset,
+        modality,
+        [source],
+        img_size=img_size,
+        frame_stride=frame_stride,
+        batch_size=batch_size,
+        conf_thres=conf_thres,
+        device=device,
+        label=label,
+        progress=progress,
+    )
+    return records
+
+
+def predict_views(
+    model: torch.nn.Module,
+    dataset: AntiUAVDataset,
+    modality: str,
+    sources: collections.abc.Sequence[FrameSource],
+    *,
+    img_size: tuple[int, int],
+    frame_stride: int,
+    batch_size: int,
+    conf_thres: float,
+    device: torch.device,
+    label: str | None = None,
+    progress: bool = True,
+) -> list[pd.DataFrame]:
+    """:func:`predict_split`'s records of each of ``sources``, the recorded frames decoded once for all
+    of them (:func:`uavfuse.data.stream.iter_split_views`), each view's batches forwarded as that view
+    alone would be (the same frames, batches and order)."""
     import pandas as pd
 
     model = inference_copy(model).to(device, memory_format=torch.channels_last)
-    total = sum(int(sampled_frames(seq.num_frames, frame_stride).size) for seq in dataset)
-    batches: list[dict[str, np.ndarray]] = []
+    total = len(sources) * sum(int(sampled_frames(seq.num_frames, frame_stride).size) for seq in dataset)
+    batches: list[list[dict[str, np.ndarray]]] = [[] for _ in sources]
     sequences: list[str] = []
     counter = Progress(label or modality, f"records {dataset.split}", total, "frames", show=progress)
     with torch.inference_mode(), counter:
-        for batch in iter_split_batches(
+        for views in iter_split_views(
             dataset,
             modality,
             img_size=img_size,
             batch_size=batch_size,
             frame_stride=frame_stride,
-            source=source,
+            sources=sources,
         ):
-            images = normalise_images(batch["images"].to(device))
-            batches.append(batch_records(model, images, batch["meta"], conf_thres))
-            sequences.extend(batch["meta"]["sequence"])
-            counter.advance(len(batch["meta"]["frame"]))
-    columns = {name: np.concatenate([b[name] for b in batches]) for name in batches[0]}
-    return pd.DataFrame(
-        {
-            "sequence": pd.array(sequences, dtype="string"),
-            **columns,
-            **_attribute_columns(dataset, sequences),
-        }
-    )
+            for out, batch in zip(batches, views, strict=True):
+                images = normalise_images(batch["images"].to(device))
+                out.append(batch_records(model, images, batch["meta"], conf_thres))
+                counter.advance(len(batch["meta"]["frame"]))
+            sequences.extend(views[0]["meta"]["sequence"])
+    attributes = _attribute_columns(dataset, sequences)
+    return [
+        pd.DataFrame(
+            {
+                "sequence": pd.array(sequences, dtype="string"),
+                **{name: np.concatenate([b[name] for b in view]) for name in view[0]},
+                **attributes,
+            }
+        )
+        for view in batches
+    ]

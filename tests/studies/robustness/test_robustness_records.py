@@ -12,15 +12,16 @@ from detector_factory import confident_model, stored_weights
 from split_factory import write_tiny_split
 
 from uavfuse.data import AntiUAVDataset
+from uavfuse.data.dataset import Sequence
 from uavfuse.degrade import LOST, Degradation, frame_maps
 from uavfuse.evaluation import evaluate_records
 from uavfuse.fusion.methods import stream_conflict
-from uavfuse.records.inference import predict_split
+from uavfuse.records.inference import predict_split, predict_views
 from uavfuse.records.schema import read_records, validate_records
 from uavfuse.studies.robustness.conditions import Condition
 from uavfuse.studies.robustness.records import paired_views
 from uavfuse.workflow.artifacts import ArtifactStore
-from uavfuse.workflow.inference import infer_stream, records_config
+from uavfuse.workflow.inference import infer_stream, infer_views, records_config
 from uavfuse.workflow.training import parse_settings
 
 IMG = (64, 64)
@@ -117,6 +118,57 @@ def test_a_temporal_corruptions_records_are_read_off_the_clean_ones_as_the_detec
     pd.testing.assert_frame_equal(rec, run, check_exact=False, rtol=0, atol=1e-6)
     strided = records(setup, modality, degradation=degradation, subsample=3)[1]
     pd.testing.assert_frame_equal(strided, rec[rec.frame % 3 == 0].reset_index(drop=True))
+
+
+def test_per_frame_corruptions_share_one_decoded_pass_with_the_records_each_would_get_alone(
+    setup, monkeypatch
+):
+    views = [Degradation("visible", "noise", 4, 0), Degradation("visible", "haze", 2, 1)]
+    alone = [predict(setup, "visible", d.frames) for d in views]
+    calls = []
+    original = Sequence.frames
+    monkeypatch.setattr(Sequence, "frames", lambda self, *a: calls.append(a) or original(self, *a))
+    together = predict_views(
+        setup["model"],
+        AntiUAVDataset(setup["root"], "train"),
+        "visible",
+        [d.frames for d in views],
+        img_size=IMG,
+        frame_stride=1,
+        batch_size=4,
+        conf_thres=0.25,
+        device=torch.device("cpu"),
+        progress=False,
+    )
+    assert len(calls) == 2  # one decode per sequence of the tiny split, not one per corruption
+    for a, b in zip(together, alone, strict=True):
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def test_infer_views_builds_the_missing_per_frame_streams_in_one_pass_under_their_own_keys(tmp_path, setup):
+    store = ArtifactStore(tmp_path / "artifacts")
+    weights = stored_weights(store, "evidential", setup["model"], "confident")
+    views = [
+        Degradation("visible", "noise", 3, 0),
+        Degradation("visible", "motion_blur", 2, 0),
+        Degradation("both", "dropout", 2, 0),
+        Degradation("infrared", "blur", 2, 0),
+    ]
+    first = infer_stream(setup["cfg"], "visible", "train", weights, store, degradation=views[0], subsample=2)
+    built = infer_views(setup["cfg"], "visible", "train", weights, store, views, subsample=2)
+    assert built[0].key == first.key  # found, not rebuilt
+    alone = ArtifactStore(tmp_path / "alone")
+    alone_weights = stored_weights(alone, "evidential", setup["model"], "confident")
+    for art, d in zip(built, views, strict=True):
+        single = infer_stream(
+            setup["cfg"], "visible", "train", alone_weights, alone, degradation=d, subsample=2
+        )
+        assert art.key == single.key
+        pd.testing.assert_frame_equal(read_records(art.path), read_records(single.path), check_exact=True)
+    assert built[2].meta["result"]["shown_from"] is not None  # the dropout is read off the clean records
+    clean = infer_stream(setup["cfg"], "visible", "train", weights, store, subsample=2)
+    assert built[3].key == clean.key  # another modality's corruption: the clean records
+    assert built[1].meta["result"]["seconds"] > 0
 
 
 def lost_frames(dataset, seed, modality="infrared"):

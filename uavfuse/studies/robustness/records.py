@@ -5,7 +5,10 @@ this study retrains nothing: a missing detector, gate or clean records is an err
 main job first.
 The corrupted streams' records (:func:`uavfuse.workflow.inference.infer_stream` under a
 :class:`~uavfuse.degrade.Degradation`, every ``subsample``-th record frame of their split) are
-artifacts of their own, built once in the study's worker processes and reused by a rerun.
+artifacts of their own, built once in the study's worker processes and reused by a rerun: one task per
+(seed, modality, split), whose per-frame corruptions share one pass over the split
+(:func:`uavfuse.workflow.inference.infer_views`: each frame decoded once), the scored split's first
+and the larger ones first within a split.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.studies.robustness.conditions import Condition
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore, MissingArtifactError
-from uavfuse.workflow.inference import infer_stream
+from uavfuse.workflow.inference import infer_stream, infer_views
 from uavfuse.workflow.trained import TrainedSeed
 from uavfuse.workflow.training import Settings, parse_settings
 
@@ -82,8 +85,19 @@ def _infer(settings: Settings, stream: CorruptedStream, weights: Artifact, store
     )
 
 
-def _infer_process(settings: Settings, stream: CorruptedStream, weights: Artifact, root: str):
-    _infer(settings, stream, weights, ArtifactStore(root))
+def _infer_group(settings: Settings, streams: Sequence[CorruptedStream], weights: Artifact, root: str):
+    """The records of ``streams`` (one seed, modality, split and subsample) into the store at ``root``."""
+    first = streams[0]
+    infer_views(
+        settings,
+        first.modality,
+        first.split,
+        weights,
+        ArtifactStore(root),
+        [s.degradation for s in streams],
+        subsample=first.subsample,
+        progress=False,
+    )
 
 
 def corrupted_records(
@@ -93,27 +107,30 @@ def corrupted_records(
     in_workers: Callable[[Callable[..., Any], list[tuple]], Any],
 ) -> dict[CorruptedStream, Artifact]:
     """Each stream's records artifact, building the missing ones by ``in_workers(fn, tasks)`` (the
-    study's worker processes: :meth:`uavfuse.studies.base.Study.in_workers`)."""
+    study's worker processes: :meth:`uavfuse.studies.base.Study.in_workers`), one task per (seed,
+    modality, split) (module docs)."""
     root = str(cfg.paths.artifacts)
     lookup = ArtifactStore(root, read_only=True)
     by_modality = stream_settings(cfg)
 
-    def task(stream: CorruptedStream) -> tuple:
-        weights = inputs[stream.seed].weights[stream.modality]
-        return by_modality[stream.modality], stream, weights, root
+    def weights(stream: CorruptedStream) -> Artifact:
+        return inputs[stream.seed].weights[stream.modality]
 
     def find(stream: CorruptedStream) -> Artifact | None:
-        settings, _, weights, _ = task(stream)
         try:
-            return _infer(settings, stream, weights, lookup)
+            return _infer(by_modality[stream.modality], stream, weights(stream), lookup)
         except MissingArtifactError:
             return None
 
     found = {s: find(s) for s in dict.fromkeys(streams)}
-    missing = [s for s, artifact in found.items() if artifact is None]
-    if missing:
-        in_workers(_infer_process, [task(s) for s in missing])
-        found.update({s: find(s) for s in missing})
+    groups: dict[tuple, list[CorruptedStream]] = {}
+    for s in (s for s, artifact in found.items() if artifact is None):
+        groups.setdefault((s.seed, s.modality, s.split, s.subsample), []).append(s)
+    if groups:
+        largest_first = sorted(groups.values(), key=lambda g: (g[0].split != "val", len(g)), reverse=True)
+        tasks = [(by_modality[g[0].modality], g, weights(g[0]), root) for g in largest_first]
+        in_workers(_infer_group, tasks)
+        found.update({s: find(s) for group in groups.values() for s in group})
     return found
 
 
