@@ -10,6 +10,7 @@ from torch import nn
 
 from uavfuse.detector.anchors import default_anchors
 from uavfuse.detector.checkpoint import load_yolov5_state_dict
+from uavfuse.detector.layers import Conv
 from uavfuse.detector.model import YOLOv5, count_parameters, flops, inference_copy
 from uavfuse.errors import ConfigError
 
@@ -419,3 +420,14 @@ def test_the_inference_copy_folds_batch_norm_and_keeps_the_outputs():
     for name in ("raw", "log_var", "evidence"):
         for a, b in zip(getattr(want, name), getattr(got, name), strict=True):
             torch.testing.assert_close(b, a, rtol=1e-4, atol=1e-4)
+    activations = [m.act for m in fused.modules() if isinstance(m, Conv)]
+    assert activations and all(a.inplace for a in activations if isinstance(a, torch.nn.SiLU))
+    assert not any(m.act.inplace for m in model.modules() if isinstance(m, Conv))
+    folded_only = inference_copy(model)
+    for a in (m.act for m in folded_only.modules() if isinstance(m, Conv)):
+        a.inplace = False
+    with torch.no_grad():
+        out_of_place = folded_only(x)
+    for name in ("raw", "log_var", "evidence"):  # in place is the same function, bit for bit
+        for a, b in zip(getattr(out_of_place, name), getattr(got, name), strict=True):
+            torch.testing.assert_close(b, a, rtol=0, atol=0)

@@ -383,12 +383,15 @@ class YOLOv5(nn.Module):
 
 def fold_for_inference(model: YOLOv5) -> YOLOv5:
     """``model`` itself, in eval mode with every Conv's batch norm folded into its convolution
-    (:meth:`~uavfuse.detector.layers.Conv.fold_batch_norm`, in place): the same outputs up to float
-    rounding, about 1.3× the frames per second on a CPU. The folded network does not train."""
+    (:meth:`~uavfuse.detector.layers.Conv.fold_batch_norm`, in place) and its SiLU applied in place on
+    the convolution's fresh output (the same values, one buffer fewer per layer): the same outputs up to
+    float rounding, about 1.3× the frames per second on a CPU. The folded network does not train."""
     model.eval()
     for module in model.modules():
         if isinstance(module, Conv):
             module.fold_batch_norm()
+            if isinstance(module.act, nn.SiLU):
+                module.act.inplace = True
     return model
 
 

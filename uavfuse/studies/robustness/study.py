@@ -261,7 +261,7 @@ class RobustnessStudy(FolderStudy):
         streams += [s for seed in seeds for s in _extra_streams(cfg, seed)]
         workers = int(rb.workers)
         artifacts = corrupted_records(
-            cfg, streams, inputs, lambda fn, tasks: self.in_workers("records", fn, tasks, workers, "streams")
+            cfg, streams, inputs, lambda fn, tasks: self.in_workers("records", fn, tasks, workers, "passes")
         )
         return Built(conds, chosen, inputs, artifacts, strides)
 
