@@ -91,7 +91,7 @@ def test_no_detection_gives_vacuous_rows_and_na_attributes(setup):
 
 def test_records_are_reused_and_keyed_by_split_and_threshold(setup, monkeypatch):
     first = infer_stream(setup["cfg"], "visible", "train", setup["weights"], setup["store"])
-    monkeypatch.setattr(infer, "predict_split", lambda *a, **k: pytest.fail("rebuilt an existing artifact"))
+    monkeypatch.setattr(infer, "predict_views", lambda *a, **k: pytest.fail("rebuilt an existing artifact"))
     assert infer_stream(setup["cfg"], "visible", "train", setup["weights"], setup["store"]).key == first.key
     monkeypatch.undo()
     val = infer_stream(setup["cfg"], "visible", "val", setup["weights"], setup["store"])
