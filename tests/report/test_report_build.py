@@ -509,11 +509,14 @@ def test_differences_rows_intervals_and_verdicts(study):
     # every (seed, sequence) cell differs by exactly 0.85 − 0.8: a zero-width interval and p = 0
     assert acc["mean"] == pytest.approx(0.05) and acc["ci_lo"] == pytest.approx(0.05)
     assert acc["ci_hi"] == pytest.approx(0.05) and acc["verdict"] == "better"
-    # DBF's six rows are the headline family (m = 6 ≤ Bα/20 = 10: p from the bootstrap, 2/(B + 1), Holm × 6);
-    # DMS's six are the main family
-    assert acc["family"] == "headline" and acc["q"] == pytest.approx(6 * 2 / 4001)
+    # DBF's six rows and its six against the other stream (RGB) are the headline family (m = 12 > Bα/20 = 10:
+    # p from the normal approximation, 0 for a zero-width interval); DMS's six are the main family
+    assert acc["family"] == "headline" and acc["q"] == 0.0
     assert set(fused[fused.arm_a == "dms/1.0/vacuous"].family) == {"main"}
-    assert (diff.family == "headline").sum() == 6 and list(diff.family[:6]) == ["headline"] * 6
+    assert (diff.family == "headline").sum() == 12 and list(diff.family[:12]) == ["headline"] * 12
+    other = diff[diff.comparison.str.startswith("fused vs other single")]
+    assert set(other.arm_a) == {"dbf/1.0/vacuous"} and set(other.arm_b) == {"rgb/1.0/vacuous"}
+    assert len(other) == 6 and set(other.family) == {"headline"}
     ap = cell(fused, arm_a="dms/1.0/vacuous", metric="ap50")
     by_seed = []
     for seed in (0, 1):
@@ -530,13 +533,19 @@ def test_differences_rows_intervals_and_verdicts(study):
         if r["verdict"] == "equivalent":
             assert -0.01 <= r["ci_lo"] and r["ci_hi"] <= 0.01
     # the λ = 0.5 and objectness runs log no per-sequence numbers: no row for them
-    assert set(diff.comparison) == {"fused vs better single", "fused vs better single, common GT"}
+    assert set(diff.comparison) == {
+        "fused vs better single",
+        "fused vs better single, common GT",
+        "fused vs other single",
+        "fused vs other single, common GT",
+    }
     md = read(study["result"], "differences", "md")
-    assert "Holm-adjusted over the m = 6 headline comparisons" in md and "two-way bootstrap" in md
+    assert "Holm-adjusted over the m = 12 headline comparisons" in md and "two-way bootstrap" in md
     assert "Holm-adjusted over the m = 6 main comparisons" in md
     summary = study["result"].summary()
     assert "DBF − IR (the better single stream on val), test acc = +0.0500" in summary
     assert "DBF − IR (the better single stream on val), test acc, common GT = +0.0500" in summary
+    assert "DBF − RGB (the other single stream on val), test acc = " in summary
 
 
 def test_small_family_reads_p_from_the_bootstrap(study):

@@ -13,9 +13,10 @@ the test split for ``acc``, ``ap50`` and ``miou``:
 
 ``mean`` = a − b; the interval, p, q and verdict come from :mod:`uavfuse.evaluation.statistics`. Two
 families, each with its own correction (column ``family``): ``headline``, the study's claim stated before
-the data are read — :data:`HEADLINE_METHOD` (DBF) against the better single stream on ``acc``, ``ap50``
-and ``miou``, under both rules (m = 6) — and ``main``, every other row (the other fused methods, λ and
-encodings: exploratory). ``per_sequence.csv`` (tidy: ``split, method, lambda, encoding, seed, sequence,
+the data are read (fusion better than either stream) — :data:`HEADLINE_METHOD` (DBF) against the better
+single stream on ``acc``, ``ap50`` and ``miou`` under both rules, and against the other single stream
+(``fused vs other single``) the same way (m = 12) — and ``main``, every other row (the other fused methods,
+λ and encodings: exploratory). ``per_sequence.csv`` (tidy: ``split, method, lambda, encoding, seed, sequence,
 metric, value``; metrics ``acc``, ``miou`` and ``present_frames``, so a split's Acc is the mean of ``acc``
 over sequences and its mIoU Σ miou·present_frames / Σ present_frames) lets any tool recompute the
 intervals of Acc and mIoU.
@@ -54,7 +55,7 @@ CHOICE_SPLIT = "val"
 HEADLINE_METHOD = "dbf"
 FAMILIES = ("headline", "main")
 FAMILY_TITLES = {
-    "headline": "the study's claim, DBF against the better single stream on every metric and rule",
+    "headline": "the study's claim, DBF against each single stream on every metric and rule",
     "main": "every other comparison (other fused methods, λ, encodings)",
 }
 PER_SEQUENCE_COLUMNS = ["split", "method", "lambda", "encoding", "seed", "sequence", "metric", "value"]
@@ -211,16 +212,31 @@ def _planned(study: StudyRuns, selection, arms) -> list[tuple[str, str, ArmKey, 
     enc, theta = selection.encoding, selection.theta_cls
     one = canonical("lambda", 1.0)
     metrics = study.metrics[study.metrics["theta_cls"] == theta]
-    rows = []
+    rows, against_other = [], []
     fused = [m for m in ordered_methods(list(selection.lambdas)) if m not in STREAM_METHODS]
-    for label, names in (("fused vs better single", METRICS), ("fused vs better single, common GT", COMMON)):
+    for truth, names in (("", METRICS), (", common GT", COMMON)):
         for metric in names:
             lam = selection.lambdas.get("ir", selection.lambdas.get("rgb", one))
             single = better_single(metrics, enc, lam, metric)
             if single is None:
                 continue
             b = ArmKey(single, selection.lambdas[single], enc)
-            rows += [(label, metric, ArmKey(m, selection.lambdas[m], enc), b) for m in fused]
+            rows += [
+                (f"fused vs better single{truth}", metric, ArmKey(m, selection.lambdas[m], enc), b)
+                for m in fused
+            ]
+            other = [s for s in STREAM_METHODS if s != single and s in selection.lambdas]
+            if HEADLINE_METHOD in fused and other:
+                a = ArmKey(HEADLINE_METHOD, selection.lambdas[HEADLINE_METHOD], enc)
+                against_other.append(
+                    (
+                        f"fused vs other single{truth}",
+                        metric,
+                        a,
+                        ArmKey(other[0], selection.lambdas[other[0]], enc),
+                    )
+                )
+    rows += against_other
     lams = sorted({k.lam for k in arms if k.encoding == enc}, key=float)
     for metric in METRICS:
         for method in ordered_methods(list({k.method for k in arms})):
@@ -244,7 +260,7 @@ def _planned(study: StudyRuns, selection, arms) -> list[tuple[str, str, ArmKey, 
 
 def family_of(comparison: str, a: ArmKey) -> str:
     """The family of a row (module docs): ``headline`` or ``main``."""
-    headline = comparison.startswith("fused vs better single") and a.method == HEADLINE_METHOD
+    headline = comparison.startswith("fused vs") and a.method == HEADLINE_METHOD
     return FAMILIES[0] if headline else FAMILIES[1]
 
 
@@ -356,16 +372,18 @@ def _table(rows: pd.DataFrame, planned, families: Mapping[str, Family], config: 
 
 
 def summary_lines(diff: Differences) -> list[str]:
-    """The headline family: DBF against the better single stream on each metric (Table 1's rules, then the
-    common ground truth), one sentence each, with its interval and corrected verdict."""
+    """The headline family: DBF against the better single stream on val, then against the other one, on
+    each metric (Table 1's rules, then the common ground truth), one sentence each with its interval and
+    corrected verdict."""
     rows = diff.rows[diff.rows.family == FAMILIES[0]]
+    name = DISPLAY.get(HEADLINE_METHOD, HEADLINE_METHOD)
     lines = []
     for r in rows.to_dict("records"):
         single = DISPLAY.get(r["arm_b"].split("/")[0], r["arm_b"])
         metric = r["metric"].removeprefix("common_")
         truth = ", common GT" if metric != r["metric"] else ""
-        name = DISPLAY.get(HEADLINE_METHOD, HEADLINE_METHOD)
+        which = "better" if r["comparison"].startswith("fused vs better") else "other"
         lines.append(
-            describe(f"{name} − {single} (the better single stream on val), test {metric}{truth}", r, 4)
+            describe(f"{name} − {single} (the {which} single stream on val), test {metric}{truth}", r, 4)
         )
     return lines
