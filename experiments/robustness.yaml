@@ -1,7 +1,7 @@
 # @package _global_
 # The robustness study (`make run EXP=robustness`, after `make run`): the CPU demo's trained detectors,
 # never retrained, under every corruption of conf/degrade/all.yaml at severities 1-4 on the test split
-# (every 5th frame: 509 paired frames per condition and seed) and on val (every 8th frame, for the second
+# (every 5th frame: 509 paired frames per condition and seed) and on val (every 12th frame, for the second
 # θ_cls arm: calibrated under the same condition), every method x both encodings x λ ∈ {0.25, 1, 4}, θ_cls
 # calibrated on clean val. 342 corrupted streams: the 216 per-frame ones in 12 passes (seed x modality x
 # split, each frame decoded once), the temporal ones read off the clean records. About 9.5 minutes on a

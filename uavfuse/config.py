@@ -210,12 +210,12 @@ class RobustnessConfig:
     ``extra_view`` and ``view_methods`` its N-view section;
     ``workers`` processes run the corrupted streams' inference side by side; the report goes to ``out``.
     ``frame_stride`` 5 reads 509 paired frames per condition and seed on the demo's 60 test sequences (at
-    least 452: one flipped frame moves Acc by 0.002); ``val_frame_stride`` 8 reads 70 (val Acc is flat in
+    least 452: one flipped frame moves Acc by 0.002); ``val_frame_stride`` 12 reads 48 (val Acc is flat in
     θ_cls, so the calibration needs no more)."""
 
     split: str = "test"
     frame_stride: int = 5
-    val_frame_stride: int = 8
+    val_frame_stride: int = 12
     methods: list[str] = field(default_factory=lambda: list(METHODS))
     encodings: list[str] = field(default_factory=lambda: ["vacuous", "objectness"])
     lambdas: list[float] = field(default_factory=lambda: [0.25, 1.0, 4.0])

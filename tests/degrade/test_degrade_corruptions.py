@@ -136,6 +136,45 @@ def test_decoys_are_warm_blobs_away_from_the_target():
     assert counts == [0, 1, 2, 4, 6]
 
 
+def full_frame_decoys(img, count, rng, box):
+    """The decoy model computed over every pixel (the definition; the corruption computes each blob's
+    square only)."""
+    height, width = img.shape[:2]
+    if box is None:
+        size, peak = 8.0, float(img.max())
+    else:
+        size = max(4.0, float(np.mean(box[2:])))
+        peak = float(
+            img[
+                int(box[1]) : int(np.ceil(box[1] + box[3])), int(box[0]) : int(np.ceil(box[0] + box[2]))
+            ].max()
+        )
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    out, placed, tries = img.copy(), 0, 0
+    while placed < count and tries < 100:
+        tries += 1
+        cx, cy = rng.uniform(size, width - size), rng.uniform(size, height - size)
+        if box is not None:
+            x, y, w, h = box
+            if x - 2 * size <= cx <= x + w + 2 * size and y - 2 * size <= cy <= y + h + 2 * size:
+                continue
+        d2 = (xx - cx) ** 2 + (yy - cy) ** 2
+        blob = np.where(d2 <= size**2, np.exp(-d2 / (2 * (size / 3) ** 2)), 0.0)[..., None]
+        out = np.maximum(out, out + (peak - out) * blob)
+        placed += 1
+    return out
+
+
+@pytest.mark.parametrize("box", [BOX, None, [2.0, 3.0, 5.0, 4.0]])
+def test_decoys_computed_per_blob_square_are_the_full_frame_model_bit_for_bit(box):
+    model = CORRUPTIONS[("infrared", "decoys")].model
+    img = scene(True).astype(np.float32)
+    for seed in range(20):
+        got = model(img, 6, np.random.default_rng(seed), box, None)
+        want = full_frame_decoys(img, 6, np.random.default_rng(seed), box)
+        np.testing.assert_array_equal(got, want)
+
+
 def test_bad_names_severities_and_images_are_named():
     img = scene(False)
     with pytest.raises(ConfigError, match="unknown visible corruption 'crossover'"):

@@ -5,7 +5,8 @@ from __future__ import annotations
 import dataclasses
 
 from uavfuse.workflow import training
-from uavfuse.workflow.training import parse_settings, stage_trainer
+from uavfuse.workflow.settings import parse_settings
+from uavfuse.workflow.training import stage_trainer
 
 
 def test_lightning_bar_only_in_an_interactive_process_and_when_allowed(tmp_path, monkeypatch):

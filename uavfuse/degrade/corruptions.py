@@ -154,7 +154,6 @@ def _decoys(img, count, rng, box, _seq_rng):
         size = max(4.0, float(np.mean(box[2:])))
         inner = _box_slices(box, img.shape)
         peak = float(img[inner].max()) if img[inner].size else float(img.max())
-    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
     out, placed, tries = img.copy(), 0, 0
     while placed < int(count) and tries < 100:
         tries += 1
@@ -163,9 +162,15 @@ def _decoys(img, count, rng, box, _seq_rng):
             x, y, w, h = (float(v) for v in box)
             if x - 2 * size <= cx <= x + w + 2 * size and y - 2 * size <= cy <= y + h + 2 * size:
                 continue  # would come within a target size of the target
+        # the blob is 0 beyond one size from its centre: only the pixels of its square (plus one) change
+        rows = slice(max(int(np.floor(cy - size)) - 1, 0), min(int(np.ceil(cy + size)) + 2, height))
+        cols = slice(max(int(np.floor(cx - size)) - 1, 0), min(int(np.ceil(cx + size)) + 2, width))
+        yy = np.arange(rows.start, rows.stop, dtype=np.float32)[:, None]
+        xx = np.arange(cols.start, cols.stop, dtype=np.float32)[None, :]
         d2 = (xx - cx) ** 2 + (yy - cy) ** 2
         blob = np.where(d2 <= size**2, np.exp(-d2 / (2 * (size / 3) ** 2)), 0.0)[..., None]
-        out = np.maximum(out, out + (peak - out) * blob)
+        window = out[rows, cols]
+        out[rows, cols] = np.maximum(window, window + (peak - window) * blob)
         placed += 1
     return out
 

@@ -34,7 +34,8 @@ from uavfuse.evidential import ENCODINGS
 from uavfuse.stages.common import steps_per_epoch
 from uavfuse.workflow.datasets import check_dataset
 from uavfuse.workflow.inference import records_stride
-from uavfuse.workflow.training import STAGE_CLASSES, STREAM_STAGES, Settings, parse_settings
+from uavfuse.workflow.settings import Settings, parse_settings
+from uavfuse.workflow.training import STAGE_CLASSES, STREAM_STAGES
 
 GATE = "gate"
 BOTH = "both"

@@ -45,7 +45,7 @@ from uavfuse.records.schema import RECORDS_FILE, read_records, write_records
 from uavfuse.records.shown import shown_records
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore, artifact_key
 from uavfuse.workflow.networks import load_stage_model
-from uavfuse.workflow.training import Settings, parse_settings
+from uavfuse.workflow.settings import Settings, parse_settings
 
 RECORDS_STAGE = "records"
 

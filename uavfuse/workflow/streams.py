@@ -19,8 +19,9 @@ from uavfuse.records.paired import PairedFrames, pair_records
 from uavfuse.records.schema import read_records
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.workflow.inference import infer_stream
+from uavfuse.workflow.settings import parse_settings
 from uavfuse.workflow.trained import SeedArtifacts, write_gate, write_streams
-from uavfuse.workflow.training import parse_settings, train_gate, train_precision, train_stream
+from uavfuse.workflow.training import train_gate, train_precision, train_stream
 from uavfuse.workflow.workers import run_in_workers
 
 

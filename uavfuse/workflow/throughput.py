@@ -23,7 +23,8 @@ from uavfuse.console import say
 from uavfuse.detector import resolve_device
 from uavfuse.errors import ConfigError
 from uavfuse.workflow.budget import GATE, PhaseBudget, TrainingBudget
-from uavfuse.workflow.training import STAGE_CLASSES, Settings, probe_network, train_precision
+from uavfuse.workflow.settings import Settings
+from uavfuse.workflow.training import STAGE_CLASSES, probe_network, train_precision
 
 AUTOCAST = {"bf16-mixed": torch.bfloat16, "16-mixed": torch.float16}
 BOX_PX = 16.0  # side of the one target box per image

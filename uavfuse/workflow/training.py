@@ -35,7 +35,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,14 +42,14 @@ import lightning as L
 import torch
 from lightning.pytorch.callbacks import Callback, LearningRateMonitor, ModelCheckpoint
 from lightning.pytorch.loggers import MLFlowLogger
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from torch.utils.data import TensorDataset
 
-from uavfuse.config import LoggerConfig, ModelConfig, TrainConfig, TrainerConfig, group_config
+from uavfuse.config import ModelConfig
 from uavfuse.console import interactive
 from uavfuse.data.datamodule import StreamDataModule, shard_size
 from uavfuse.data.fingerprint import dataset_fingerprint, file_digest
-from uavfuse.data.stream_config import StreamDataConfig, as_stream_config
+from uavfuse.data.stream_config import StreamDataConfig
 from uavfuse.detector import YOLOv5, fit_anchors, resolve_device
 from uavfuse.detector.precision import AUTO, Precision, resolve_precision
 from uavfuse.errors import ConfigError
@@ -73,6 +72,7 @@ from uavfuse.stages.progress import StageProgress
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore, artifact_key
 from uavfuse.workflow.mlflow_runs import default_tracking_uri, git_sha, log_params
 from uavfuse.workflow.networks import STAGE_HEADS, WEIGHTS_FILE, baseline_model, load_stage_model
+from uavfuse.workflow.settings import Settings, parse_settings
 
 LAST_CKPT = "last.ckpt"
 RUN_ID_FILE = "mlflow_run_id.txt"
@@ -81,36 +81,6 @@ STREAM_STAGES = ("baseline", "gaussian", "evidential")
 DATA_NOT_IN_KEY = ("num_workers", "pin_memory", "persistent_workers", "cache_dir", "val_split", "test_split")
 # Stage settings that only change what is logged.
 TRAIN_NOT_IN_KEY = ("val_every_steps", "validate")
-
-
-@dataclass(frozen=True)
-class Settings:
-    """The validated groups of a config (see :func:`parse_settings`)."""
-
-    data: StreamDataConfig
-    model: ModelConfig
-    train: TrainConfig
-    trainer: TrainerConfig
-    logger: LoggerConfig
-
-
-def parse_settings(cfg: DictConfig | Mapping[str, Any] | Settings) -> Settings:
-    """Validate the ``data``, ``model``, ``train``, ``trainer`` and ``logger`` groups of ``cfg``
-    (``train.precision`` as given: ``auto`` stays unresolved, see :func:`train_precision`); Settings
-    already parsed are returned as they are."""
-    if isinstance(cfg, Settings):
-        return cfg
-    if isinstance(cfg, Mapping):
-        cfg = OmegaConf.create(dict(cfg))
-    if cfg.get("data") is None:
-        raise ConfigError("config has no 'data' group (a dataset root is required)")
-    return Settings(
-        data=as_stream_config(cfg.data),
-        model=group_config(cfg, "model", ModelConfig),
-        train=group_config(cfg, "train", TrainConfig),
-        trainer=group_config(cfg, "trainer", TrainerConfig),
-        logger=group_config(cfg, "logger", LoggerConfig),
-    )
 
 
 def probe_network(

@@ -22,7 +22,7 @@ from uavfuse.studies.robustness.conditions import Condition
 from uavfuse.studies.robustness.records import paired_views
 from uavfuse.workflow.artifacts import ArtifactStore
 from uavfuse.workflow.inference import infer_stream, infer_views, records_config
-from uavfuse.workflow.training import parse_settings
+from uavfuse.workflow.settings import parse_settings
 
 IMG = (64, 64)
 

@@ -82,8 +82,8 @@ from uavfuse.tracker.runtime import VERIFICATION_STAGE
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore
 from uavfuse.workflow.inference import infer_stream
 from uavfuse.workflow.networks import load_tracker
+from uavfuse.workflow.settings import parse_settings
 from uavfuse.workflow.trained import TrainedSeed, write_detect_track
-from uavfuse.workflow.training import parse_settings
 
 CONFIG_STAGE = {f"detect_track_{v}": stage for v, stage in VERIFICATION_STAGE.items()}
 TRACKING = tuple(CONFIG_STAGE)

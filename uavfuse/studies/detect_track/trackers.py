@@ -47,12 +47,8 @@ from uavfuse.tracker.model import BACKBONES, SiamTracker
 from uavfuse.tracker.pairs import TrackingPairs
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore
 from uavfuse.workflow.networks import WEIGHTS_FILE, load_stage_model, tracker_network
-from uavfuse.workflow.training import (
-    clean_checkpoints,
-    parse_settings,
-    resume_path,
-    stage_trainer,
-)
+from uavfuse.workflow.settings import parse_settings
+from uavfuse.workflow.training import clean_checkpoints, resume_path, stage_trainer
 
 TRACKER_STAGES = ("siamcar", "gaussian", "evidential", "verify")
 

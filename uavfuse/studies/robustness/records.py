@@ -29,8 +29,8 @@ from uavfuse.records.schema import read_records
 from uavfuse.studies.robustness.conditions import Condition
 from uavfuse.workflow.artifacts import Artifact, ArtifactStore, MissingArtifactError
 from uavfuse.workflow.inference import infer_stream, infer_views
+from uavfuse.workflow.settings import Settings, parse_settings
 from uavfuse.workflow.trained import TrainedSeed
-from uavfuse.workflow.training import Settings, parse_settings
 
 
 @dataclass(frozen=True)

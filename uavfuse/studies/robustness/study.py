@@ -59,7 +59,7 @@ from uavfuse.workflow.artifacts import Artifact
 from uavfuse.workflow.datasets import dataset_kind
 from uavfuse.workflow.inference import records_stride
 from uavfuse.workflow.networks import load_gate
-from uavfuse.workflow.training import parse_settings
+from uavfuse.workflow.settings import parse_settings
 
 FIGURE_LAMBDA = 1.0  # DBF methods' λ in the figures and the N-view section: the λ the others run at
 UNCERTAINTY_METHODS = ("abf", "dbf", "dbf_doc")
