@@ -161,7 +161,8 @@ def iter_split_views(
 ) -> Iterator[list[dict]]:
     """Yield, per batch of frames, one batch (format: module doc) per source: every sequence's frames
     ``0, k, 2k, ... < seq.num_frames`` as each source shows them, the recorded frames decoded once for
-    all of them (each source's ``decoded``).
+    all of them (each source's ``decoded``). Pass together only sources that all read ``decoded`` (or a
+    single one that may not): a copy nobody reads would keep every decoded frame of its sequence.
 
     Sequences in dataset order, frames ascending, each exactly once; each video is decoded sequentially
     (``seq.frames``) and at most one batch of frames per source is held, so memory does not grow with

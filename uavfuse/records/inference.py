@@ -8,6 +8,8 @@ norm folded into its convolutions, :func:`uavfuse.detector.inference_copy`) in f
 records (schema: :mod:`uavfuse.records.schema`, validated when written). ``source`` shows the detector other
 frames than the recorded ones (e.g. a corruption's, ``uavfuse.degrade``); a frame it does not deliver
 (``meta["lost"]``) gets the no-detection record: the stream reports nothing there, so its opinion is vacuous.
+:func:`predict_views` does the same for several sources of one stream at once, each recorded frame decoded
+once for all of them.
 Frames are counted on the console (:class:`uavfuse.console.Progress`: plain lines with frames/s; a bar in an
 interactive process).
 """

@@ -78,14 +78,14 @@ def records_config(
     return config
 
 
-def _checked(weights: Artifact) -> Artifact:
+def _check_heads(weights: Artifact) -> None:
+    """ConfigError unless ``weights`` holds a detector with both heads (a record needs both)."""
     model_cfg = weights.meta["result"].get("model", {})
     if not (model_cfg.get("gaussian") and model_cfg.get("evidential")):
         raise ConfigError(
             f"{weights.path}: records need a detector with Gaussian and evidential heads "
             f"(an evidential-stage artifact), got stage {weights.stage!r}"
         )
-    return weights
 
 
 def _label(modality: str, weights: Artifact) -> str:
@@ -155,7 +155,7 @@ def infer_stream(
     ``shown_from``."""
     settings = parse_settings(cfg)
     config = records_config(settings, modality, split, degradation, subsample)
-    _checked(weights)
+    _check_heads(weights)
     if "degradation" in config and not degradation.per_frame and records_stride(settings, split) == 1:
         clean = infer_stream(settings, modality, split, weights, store, progress=progress)
         path = clean.path / RECORDS_FILE
@@ -186,7 +186,7 @@ def infer_views(
     """:func:`infer_stream` of each of ``degradations`` (module docs): the per-frame ones that touch
     ``modality`` and are not built yet in one pass over the split, the others one by one."""
     settings = parse_settings(cfg)
-    _checked(weights)
+    _check_heads(weights)
     upstream = {"weights": weights.key}
     configs = {
         d: records_config(settings, modality, split, d, subsample) for d in dict.fromkeys(degradations)
