@@ -49,20 +49,13 @@ def records(setup, modality, split="train", degradation=None, **kw):
     return art, read_records(art.path)
 
 
+SETTINGS = {"img_size": IMG, "frame_stride": 1, "batch_size": 4, "conf_thres": 0.25, "progress": False}
+
+
 def predict(setup, modality, source=None, split="train"):
     extra = {} if source is None else {"source": source}
-    return predict_split(
-        setup["model"],
-        AntiUAVDataset(setup["root"], split),
-        modality,
-        img_size=IMG,
-        frame_stride=1,
-        batch_size=4,
-        conf_thres=0.25,
-        device=torch.device("cpu"),
-        progress=False,
-        **extra,
-    )
+    dataset = AntiUAVDataset(setup["root"], split)
+    return predict_split(setup["model"], dataset, modality, device=torch.device("cpu"), **SETTINGS, **extra)
 
 
 @pytest.mark.parametrize(
@@ -128,17 +121,10 @@ def test_per_frame_corruptions_share_one_decoded_pass_with_the_records_each_woul
     calls = []
     original = Sequence.frames
     monkeypatch.setattr(Sequence, "frames", lambda self, *a: calls.append(a) or original(self, *a))
+    dataset = AntiUAVDataset(setup["root"], "train")
+    sources = [d.frames for d in views]
     together = predict_views(
-        setup["model"],
-        AntiUAVDataset(setup["root"], "train"),
-        "visible",
-        [d.frames for d in views],
-        img_size=IMG,
-        frame_stride=1,
-        batch_size=4,
-        conf_thres=0.25,
-        device=torch.device("cpu"),
-        progress=False,
+        setup["model"], dataset, "visible", sources, device=torch.device("cpu"), **SETTINGS
     )
     assert len(calls) == 2  # one decode per sequence of the tiny split, not one per corruption
     for a, b in zip(together, alone, strict=True):
